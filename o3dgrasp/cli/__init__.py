@@ -1,0 +1,72 @@
+"""The ``o3dgrasp`` command line: a thin layer over the Python API.
+
+Each subcommand lives in its own module with ``add_parser(subparsers)`` and ``run(args)``;
+heavy modules are imported inside ``run`` so that ``o3dgrasp --help`` is instant.
+Every :class:`~o3dgrasp.errors.O3dGraspError` becomes one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from .. import __version__
+from ..errors import O3dGraspError
+from . import grasp
+
+__all__ = ["build_parser", "main"]
+
+COMMANDS = (grasp,)
+
+
+class _OneLine(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"o3dgrasp: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="o3dgrasp",
+        description=(
+            "Generate and rank grasps for vacuum and magnetic grippers on flat workpieces "
+            "(sheet metal) from the part's CAD mesh and the gripper's geometry."
+        ),
+        epilog="Run 'o3dgrasp COMMAND --help' for a command's options. Docs: docs/cli.md",
+    )
+    parser.add_argument("--version", action="version", version=f"o3dgrasp {__version__}")
+    verbosity = parser.add_mutually_exclusive_group()
+    verbosity.add_argument(
+        "-v", "--verbose", action="store_true", help="also print progress details"
+    )
+    verbosity.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for command in COMMANDS:
+        command.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``o3dgrasp`` command; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLine())
+    root = logging.getLogger("o3dgrasp")
+    root.addHandler(handler)
+    root.setLevel(
+        logging.ERROR if args.quiet else logging.INFO if args.verbose else logging.WARNING
+    )
+    try:
+        return args.run(args) or 0
+    except O3dGraspError as exc:
+        print(f"o3dgrasp: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("o3dgrasp: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        root.removeHandler(handler)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""The part's own principal frame: a true top view for sheet metal exported in any orientation.
+
+Not Open3D's minimal oriented bounding box: on bent sheet-metal parts it tilts away from
+the main faces and its axes come back permuted and sign-flipped between calls.  Instead:
+
+1. top axis z: the direction of the largest total face area.  Face normals are grouped
+   by direction (opposite normals together, so a plate's top and bottom count as one),
+   the group with the most area within a 10 degree cone wins, and its axis is refined as
+   the principal eigenvector of the area-weighted normal scatter inside that cone;
+2. in-plane axes: the minimum-area rectangle of the part's outline (convex hull of the
+   vertices projected on the plane normal to z, rotating calipers); x along its long side;
+3. signs, deterministic and intrinsic to the part: z points away from the side where the
+   centre of gravity lies (features stand up towards +z); x likewise along the
+   rectangle's long side; y = z x x.  Where the centre
+   of gravity sits on the middle plane (a symmetric part) the file's axes break the tie.
+
+The frame's origin is the part's centre of gravity.  All inputs and outputs in mm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["principal_frame", "world_frame"]
+
+_CONE_DEG = 10.0
+_TIE = 1e-6  # relative to the part's size: below this an offset counts as zero
+
+
+def world_frame(origin_mm: np.ndarray) -> np.ndarray:
+    """``object_from_frame`` for the file's own axes, origin at *origin_mm*. (4, 4) float64."""
+    m = np.eye(4)
+    m[:3, 3] = origin_mm
+    return m
+
+
+def principal_frame(
+    vertices_mm: np.ndarray, triangles: np.ndarray, center_of_gravity_mm: np.ndarray
+) -> np.ndarray:
+    """Return ``object_from_principal``, a (4, 4) rigid transform (mm).
+
+    Parameters
+    ----------
+    vertices_mm : (N, 3) float64
+    triangles : (M, 3) int64
+    center_of_gravity_mm : (3,) float64
+        Becomes the frame's origin; it also fixes the axes' signs.
+    """
+    v = np.asarray(vertices_mm, dtype=np.float64)
+    cog = np.asarray(center_of_gravity_mm, dtype=np.float64)
+    size = float(np.ptp(v, axis=0).max()) or 1.0
+    z = _dominant_normal(v, triangles)
+    z = _fix_sign(z, v @ z, float(cog @ z), size)
+    x = _min_area_rectangle_axis(v, z)
+    x = _fix_sign(x, v @ x, float(cog @ x), size)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, cog
+    return m
+
+
+def _dominant_normal(v: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    cross = np.cross(
+        v[triangles[:, 1]] - v[triangles[:, 0]], v[triangles[:, 2]] - v[triangles[:, 0]]
+    )
+    area2 = np.linalg.norm(cross, axis=1)
+    ok = area2 > 0
+    normals, area2 = cross[ok] / area2[ok, None], area2[ok]
+    # Canonical sign per normal (opposite faces of a sheet vote together), then group by
+    # a coarse quantisation; groups only propose directions, the cone below scores them.
+    lead = np.argmax(np.abs(normals) > 1e-9, axis=1)
+    sign = np.sign(normals[np.arange(len(normals)), lead])
+    canon = normals * sign[:, None]
+    keys, inverse = np.unique(np.round(canon * 20).astype(np.int64), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    group_area = np.bincount(inverse, weights=area2, minlength=len(keys))
+    group_normal = np.zeros((len(keys), 3))
+    np.add.at(group_normal, inverse, canon * area2[:, None])
+    top = np.argsort(-group_area, kind="stable")[:64]
+    proposals = group_normal[top] / np.linalg.norm(group_normal[top], axis=1, keepdims=True)
+    cos_cone = np.cos(np.radians(_CONE_DEG))
+    cone_area = (np.abs(proposals @ normals.T) >= cos_cone) @ area2
+    best = proposals[int(np.argmax(cone_area))]
+    inside = np.abs(normals @ best) >= cos_cone
+    scatter = (normals[inside] * area2[inside, None]).T @ normals[inside]
+    _, vecs = np.linalg.eigh(scatter)
+    axis = vecs[:, -1]
+    return axis if axis @ best >= 0 else -axis
+
+
+def _min_area_rectangle_axis(v: np.ndarray, z: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull
+
+    helper = np.eye(3)[int(np.argmin(np.abs(z)))]
+    e1 = _unit(np.cross(helper, z))
+    e2 = np.cross(z, e1)
+    pts = np.stack([v @ e1, v @ e2], axis=1)
+    # Never degenerate: z is the normal of faces with area, which project onto themselves.
+    hull = pts[ConvexHull(pts).vertices]
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.arctan2(edges[:, 1], edges[:, 0]) % (np.pi / 2)
+    c, s = np.cos(angles), np.sin(angles)
+    u = hull @ np.stack([c, s])  # (K, E): coordinates along each edge direction
+    w = hull @ np.stack([-s, c])
+    extent_u, extent_w = np.ptp(u, axis=0), np.ptp(w, axis=0)
+    area = extent_u * extent_w
+    # Among (numerically) equal rectangles take the smallest angle: deterministic.
+    candidates = np.flatnonzero(area <= area.min() * (1 + 1e-9))
+    k = candidates[np.argmin(angles[candidates])]
+    direction = np.array([c[k], s[k]])
+    if extent_w[k] > extent_u[k] * (1 + 1e-9):
+        direction = np.array([-s[k], c[k]])  # x along the long side
+    x = direction[0] * e1 + direction[1] * e2
+    return _unit(x)
+
+
+def _fix_sign(axis: np.ndarray, coords: np.ndarray, cog: float, size: float) -> np.ndarray:
+    """Orient *axis* so the centre of gravity lies on its negative half of the part's extent."""
+    offset = cog - 0.5 * (coords.min() + coords.max())
+    if abs(offset) > _TIE * size:
+        return axis if offset < 0 else -axis
+    lead = int(np.argmax(np.abs(axis) > 1e-6))  # symmetric part: the file's axes decide
+    return axis if axis[lead] > 0 else -axis
+
+
+def _unit(a: np.ndarray) -> np.ndarray:
+    return a / np.linalg.norm(a)

@@ -1,0 +1,185 @@
+"""From a combined heatmap to discrete, ranked 6-DoF grasps (paper 4.2).
+
+Works on one view's image grid (row, col); positions and poses come out in the object
+frame, mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .projection import View
+
+__all__ = [
+    "Grasp",
+    "cell_maxima",
+    "grasp_poses",
+    "quaternion_xyzw",
+    "spacing_filter",
+    "tcp_rotation",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class Grasp:
+    """One grasp: where the TCP goes and how it is oriented, in the object frame (mm).
+
+    Attributes
+    ----------
+    rank : int
+        1 = best, among the grasps of the same gripper.
+    score : float
+        The combined heatmap H_c at the grasp pixel.
+    view : str
+        The view the grasp was found in.
+    pixel : (int, int)
+        (row, col) of the grasp pixel in that view.
+    object_from_tcp : (4, 4) float64
+        T_o^g: TCP frame in the object frame; z = approach (into the part), x = the
+        view's image x axis made orthogonal to z; translation = contact point, mm.
+    overlap_gripper, overlap_workpiece : float
+        Un-normalised fractions H_og, H_ow at the grasp.
+    cog, smoothness : float
+        Normalised heatmaps H~_cog, H~_s at the grasp.
+    roughness_mm : float
+        The raw smoothness measure (RMS plane residual, or the paper's mean difference).
+    """
+
+    rank: int
+    score: float
+    view: str
+    pixel: tuple[int, int]
+    object_from_tcp: np.ndarray
+    overlap_gripper: float
+    overlap_workpiece: float
+    cog: float
+    smoothness: float
+    roughness_mm: float
+
+    @property
+    def position_mm(self) -> np.ndarray:
+        return self.object_from_tcp[:3, 3]
+
+    @property
+    def approach(self) -> np.ndarray:
+        return self.object_from_tcp[:3, 2]
+
+
+def cell_maxima(
+    score: np.ndarray, candidates: np.ndarray, *, pixel_size_mm: float, grid_mm: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Best candidate pixel of every grid cell.
+
+    The grid of ``grid_mm = (g_w, g_h)`` cells starts at the corner of the view's part
+    bounding box (the pixel frame's origin).  Ties go to the lowest (row, col).
+
+    Parameters
+    ----------
+    score : (H, W) float
+    candidates : (H, W) bool
+
+    Returns
+    -------
+    rows, cols : (n,) int64
+        One pixel per non-empty cell, in cell order.
+    """
+    rows, cols = np.nonzero(candidates)
+    if len(rows) == 0:
+        return rows, cols
+    g_w, g_h = grid_mm
+    cell_x = np.floor((cols + 0.5) * pixel_size_mm / g_w).astype(np.int64)
+    cell_y = np.floor((rows + 0.5) * pixel_size_mm / g_h).astype(np.int64)
+    cell = cell_y * (int(cell_x.max()) + 1) + cell_x
+    linear = rows * score.shape[1] + cols
+    order = np.lexsort((linear, -score[rows, cols], cell))
+    first = np.ones(len(order), bool)
+    first[1:] = cell[order][1:] != cell[order][:-1]
+    best = order[first]
+    return rows[best], cols[best]
+
+
+def spacing_filter(xy_mm: np.ndarray, scores: np.ndarray, *, min_distance_mm: float) -> np.ndarray:
+    """The paper's two-step filtration: sort by score, then drop every point closer than
+    *min_distance_mm* to a better point that was kept.
+
+    Parameters
+    ----------
+    xy_mm : (n, 2) float
+    scores : (n,) float
+
+    Returns
+    -------
+    (k,) int64
+        Indices of the kept points, best first (ties: lower index first).
+    """
+    from scipy.spatial import cKDTree
+
+    xy_mm = np.asarray(xy_mm, dtype=np.float64).reshape(-1, 2)
+    order = np.lexsort((np.arange(len(scores)), -np.asarray(scores)))
+    # Pairs closer than the limit (query_pairs includes the limit itself, so ask for the
+    # next float below it); then one greedy pass over the points, best first.
+    pairs = cKDTree(xy_mm).query_pairs(np.nextafter(min_distance_mm, 0.0), output_type="ndarray")
+    neighbours: list[list[int]] = [[] for _ in range(len(xy_mm))]
+    for a, b in pairs.tolist():
+        neighbours[a].append(b)
+        neighbours[b].append(a)
+    dropped = bytearray(len(xy_mm))
+    kept = []
+    for i in order.tolist():
+        if not dropped[i]:
+            kept.append(i)
+            for j in neighbours[i]:
+                dropped[j] = 1
+    return np.asarray(kept, dtype=np.int64)
+
+
+def tcp_rotation(approach: np.ndarray, image_x: np.ndarray) -> np.ndarray:
+    """Rotations (..., 3, 3) with columns x, y, z: z = approach, x = image_x made orthogonal to z."""
+    z = np.asarray(approach, dtype=np.float64)
+    z = z / np.linalg.norm(z, axis=-1, keepdims=True)
+    image_x = np.broadcast_to(np.asarray(image_x, dtype=np.float64), z.shape)
+    x = image_x - np.sum(image_x * z, axis=-1, keepdims=True) * z
+    # An approach along the image x axis (a grazing side face): fall back to image y.
+    degenerate = np.linalg.norm(x, axis=-1) < 1e-6
+    x = np.where(degenerate[..., None], np.cross(z, image_x), x)
+    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    return np.stack([x, np.cross(z, x), z], axis=-1)
+
+
+def quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) as (x, y, z, w) of rotation matrices (..., 3, 3), w >= 0."""
+    m = np.asarray(rotation, dtype=np.float64)
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    # Shepperd's method: build q from the largest of w, x, y, z for numerical stability.
+    diag = np.stack(
+        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
+    )
+    pick = np.argmax(diag, axis=-1)
+    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(diag, pick[..., None], -1)[..., 0], 1e-300))
+    a, b, c = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
+    d, e, f = m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
+    candidates = np.stack(
+        [
+            np.stack([a, b, c, s * s / 4], -1),
+            np.stack([s * s / 4, d, e, a], -1),
+            np.stack([d, s * s / 4, f, b], -1),
+            np.stack([e, f, s * s / 4, c], -1),
+        ],
+        -2,
+    )
+    q = np.take_along_axis(candidates, pick[..., None, None], -2)[..., 0, :] / s[..., None]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def grasp_poses(view: View, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """T_o^g (n, 4, 4) mm for grasps at pixels (rows, cols) of *view*: T_o^p · T_p^g."""
+    poses = np.zeros((len(rows), 4, 4))
+    poses[:, 3, 3] = 1.0
+    poses[:, :3, :3] = tcp_rotation(
+        -view.normals[rows, cols].astype(np.float64), view.object_from_pixel[:3, 0]
+    )
+    poses[:, :3, 3] = view.pixel_to_object(rows, cols)
+    return poses

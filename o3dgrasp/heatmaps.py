@@ -1,0 +1,655 @@
+"""Per-pixel grasp heatmaps of one depth projection of a part (Khalid et al. 2021).
+
+Every function here works on one *view*: an orthographic projection of the part onto a view
+plane, sampled on a regular pixel grid.  A view is
+
+``mask : (H, W) bool``
+    True where the part is.
+``height_mm : (H, W) float32``
+    Height of the part's surface towards the viewer, in mm, NaN where ``mask`` is False.
+
+Images are indexed ``(row, col)``; pixel ``(r, c)`` has its centre at
+``x = (c + 0.5) * pixel_size_mm``, ``y = (r + 0.5) * pixel_size_mm`` in the view plane.
+
+A gripper contact surface is a ``footprint : (kh, kw) bool`` with odd ``kh`` and ``kw``; its
+centre element ``(kh // 2, kw // 2)`` is the anchor (the tool centre point), and element
+``(i, j)`` lies at offset ``dx_mm = (j - kw // 2) * pixel_size_mm``,
+``dy_mm = (i - kh // 2) * pixel_size_mm`` from it.  Each heatmap value belongs to the anchor
+pixel: it describes the gripper placed with its tool centre point on that pixel.
+
+"Correlation" always means ``out[r, c] = sum_ij img[r + i - kh//2, c + j - kw//2] * k[i, j]``
+with ``img = 0`` outside the image and ``out`` the same shape as ``img``: the convention of
+``cv2.filter2D`` and ``cv2.dilate`` (no kernel flip).
+
+Sums over the footprint are computed by FFT correlation.  The part's spectra
+(:func:`part_spectra`) are computed once per view and reused for every footprint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import scipy.fft
+
+from o3dgrasp.errors import InvalidInputError
+
+__all__ = [
+    "PartSpectra",
+    "cog_heatmap",
+    "collision_mask",
+    "correlate_spectrum",
+    "normalise",
+    "overlap_counts",
+    "paper_roughness",
+    "part_spectra",
+    "pixel_centroid_xy_mm",
+    "plane_residual_rms",
+    "smoothness_score",
+]
+
+# Worker threads for scipy.fft; -1 means all cores (the FFTs are the bulk of the work here).
+_FFT_WORKERS = -1
+
+# Heights closer than this count as equal in collision_mask: float32 rounding of heights of a
+# few hundred mm is ~1e-5 mm, so a flat surface must never collide with itself.
+_COLLISION_TOL_MM = 1e-4
+
+
+@dataclass(frozen=True, slots=True)
+class PartSpectra:
+    """rfft2 of one view's image channels, computed once and reused for every footprint.
+
+    Build with :func:`part_spectra`; the spectra are zero-padded to ``fft_shape`` so that a
+    correlation with any kernel up to ``max_kernel_shape`` has no wrap-around.
+
+    Attributes
+    ----------
+    shape : tuple[int, int]
+        ``(H, W)`` of the view.
+    fft_shape : tuple[int, int]
+        Padded FFT size ``(P, Q)``, ``P >= H + kh_max - 1``, ``Q >= W + kw_max - 1``.
+    max_kernel_shape : tuple[int, int]
+        ``(kh_max, kw_max)``, the largest kernel these spectra can be correlated with.
+    z0_mm : float
+        Reference height subtracted from the heights before the transforms (mean height over
+        the mask, 0 if the mask is empty); it keeps the moment sums well conditioned.
+    mask_f : (P, Q // 2 + 1) complex128
+        rfft2 of the mask as float64.
+    z_f : (P, Q // 2 + 1) complex128
+        rfft2 of ``(height - z0_mm) * mask`` (0 outside the mask).
+    z2_f : (P, Q // 2 + 1) complex128
+        rfft2 of ``(height - z0_mm)**2 * mask``.
+    """
+
+    shape: tuple[int, int]
+    fft_shape: tuple[int, int]
+    max_kernel_shape: tuple[int, int]
+    z0_mm: float
+    mask_f: np.ndarray
+    z_f: np.ndarray
+    z2_f: np.ndarray
+
+
+# --------------------------------------------------------------------------------------------
+# Validation helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _check_view(mask: np.ndarray, height_mm: np.ndarray | None = None) -> np.ndarray:
+    """Return ``mask`` as a 2-D bool array; check ``height_mm`` has its shape."""
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise InvalidInputError(f"mask must be a 2-D array, got shape {mask.shape}")
+    if height_mm is not None:
+        shape = np.shape(height_mm)
+        if shape != mask.shape:
+            raise InvalidInputError(
+                f"height_mm has shape {shape}, expected the mask's shape {mask.shape}"
+            )
+    return mask.astype(bool, copy=False)
+
+
+def _check_footprint(footprint: np.ndarray) -> np.ndarray:
+    """Return ``footprint`` as a 2-D bool array with odd sides, or raise."""
+    footprint = np.asarray(footprint)
+    if footprint.ndim != 2:
+        raise InvalidInputError(f"footprint must be a 2-D array, got shape {footprint.shape}")
+    kh, kw = footprint.shape
+    if kh % 2 == 0 or kw % 2 == 0:
+        raise InvalidInputError(f"footprint sides must be odd, got shape {footprint.shape}")
+    return footprint.astype(bool, copy=False)
+
+
+def _check_pixel_size(pixel_size_mm: float) -> float:
+    pixel_size_mm = float(pixel_size_mm)
+    if not (np.isfinite(pixel_size_mm) and pixel_size_mm > 0):
+        raise InvalidInputError(f"pixel_size_mm must be finite and > 0, got {pixel_size_mm}")
+    return pixel_size_mm
+
+
+# --------------------------------------------------------------------------------------------
+# FFT correlation
+# --------------------------------------------------------------------------------------------
+
+
+def part_spectra(
+    mask: np.ndarray, height_mm: np.ndarray, *, max_kernel_shape: tuple[int, int]
+) -> PartSpectra:
+    """Transform one view's mask and heights for fast correlation with footprints.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+        True where the part is.
+    height_mm : (H, W) float32
+        Surface height towards the viewer (mm); only values under ``mask`` are read, and
+        those must be finite.
+    max_kernel_shape : tuple[int, int]
+        ``(kh_max, kw_max)``, odd and positive: the largest footprint that will be used.
+
+    Returns
+    -------
+    PartSpectra
+        The spectra, padded to ``next_fast_len(H + kh_max - 1) x next_fast_len(W + kw_max - 1)``.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~o3dgrasp.errors.InvalidInputError`) on mismatched or non-2-D shapes, a
+        ``max_kernel_shape`` that is not two odd positive integers, or non-finite heights
+        under the mask.
+    """
+    mask = _check_view(mask, height_mm)
+    try:
+        kh_max, kw_max = (int(v) for v in max_kernel_shape)
+    except (TypeError, ValueError):
+        raise InvalidInputError(
+            f"max_kernel_shape must be two integers, got {max_kernel_shape!r}"
+        ) from None
+    if kh_max < 1 or kw_max < 1 or kh_max % 2 == 0 or kw_max % 2 == 0:
+        raise InvalidInputError(
+            f"max_kernel_shape must be two odd positive integers, got {max_kernel_shape!r}"
+        )
+    h, w = mask.shape
+    fft_shape = (
+        scipy.fft.next_fast_len(h + kh_max - 1, real=True),
+        scipy.fft.next_fast_len(w + kw_max - 1, real=True),
+    )
+
+    z = np.asarray(height_mm, dtype=np.float64)[mask]
+    if not np.all(np.isfinite(z)):
+        raise InvalidInputError("height_mm must be finite wherever mask is True")
+    z0_mm = float(z.mean()) if z.size else 0.0
+    dz = np.zeros((h, w), dtype=np.float64)
+    dz[mask] = z - z0_mm
+
+    channels = np.stack([mask.astype(np.float64), dz, dz * dz])
+    spectra = scipy.fft.rfft2(channels, s=fft_shape, axes=(-2, -1), workers=_FFT_WORKERS)
+    return PartSpectra(
+        shape=(h, w),
+        fft_shape=fft_shape,
+        max_kernel_shape=(kh_max, kw_max),
+        z0_mm=z0_mm,
+        mask_f=spectra[0],
+        z_f=spectra[1],
+        z2_f=spectra[2],
+    )
+
+
+def _kernel_spectra(kernels: np.ndarray, spectra: PartSpectra) -> np.ndarray:
+    """rfft2 of the flipped kernels ``(n, kh, kw)`` at ``spectra.fft_shape``: ``(n, P, Q//2+1)``."""
+    # Correlation is convolution with the flipped kernel; the full linear convolution is then
+    # cropped by (kh//2, kw//2) to put the anchor in place (see _inverse_crop).
+    flipped = np.ascontiguousarray(kernels[:, ::-1, ::-1], dtype=np.float64)
+    return scipy.fft.rfft2(flipped, s=spectra.fft_shape, axes=(-2, -1), workers=_FFT_WORKERS)
+
+
+def _inverse_crop(
+    products: np.ndarray, spectra: PartSpectra, kernel_shape: tuple[int, int]
+) -> np.ndarray:
+    """irfft2 of ``(n, P, Q//2+1)`` products, cropped to the ``(n, H, W)`` correlations."""
+    full = scipy.fft.irfft2(products, s=spectra.fft_shape, axes=(-2, -1), workers=_FFT_WORKERS)
+    h, w = spectra.shape
+    a, b = kernel_shape[0] // 2, kernel_shape[1] // 2
+    return full[..., a : a + h, b : b + w]
+
+
+def _check_kernels(kernels: np.ndarray, spectra: PartSpectra) -> np.ndarray:
+    kernels = np.asarray(kernels, dtype=np.float64)
+    if kernels.ndim not in (2, 3):
+        raise InvalidInputError(
+            f"kernels must have shape (kh, kw) or (n, kh, kw), got {kernels.shape}"
+        )
+    kh, kw = kernels.shape[-2:]
+    kh_max, kw_max = spectra.max_kernel_shape
+    if kh % 2 == 0 or kw % 2 == 0 or kh > kh_max or kw > kw_max:
+        raise InvalidInputError(
+            f"kernel shape {(kh, kw)} must be odd and at most max_kernel_shape "
+            f"{spectra.max_kernel_shape}"
+        )
+    return kernels
+
+
+def correlate_spectrum(
+    image_f: np.ndarray, kernels: np.ndarray, spectra: PartSpectra
+) -> np.ndarray:
+    """Correlate one transformed image channel with one kernel or a batch of kernels.
+
+    Parameters
+    ----------
+    image_f : (P, Q // 2 + 1) complex128
+        One of ``spectra.mask_f``, ``spectra.z_f``, ``spectra.z2_f``.
+    kernels : (kh, kw) or (n, kh, kw) float
+        Kernels with odd sides no larger than ``spectra.max_kernel_shape``.
+    spectra : PartSpectra
+        The spectra ``image_f`` came from (for the shapes).
+
+    Returns
+    -------
+    (H, W) or (n, H, W) float64
+        ``out[..., r, c] = sum_ij img[r + i - kh//2, c + j - kw//2] * k[..., i, j]`` with the
+        image zero outside its bounds; FFT round-off is ~1e-12 relative to the largest terms.
+    """
+    image_f = np.asarray(image_f)
+    expected = (spectra.fft_shape[0], spectra.fft_shape[1] // 2 + 1)
+    if image_f.shape != expected:
+        raise InvalidInputError(f"image_f has shape {image_f.shape}, expected {expected}")
+    kernels = _check_kernels(kernels, spectra)
+    single = kernels.ndim == 2
+    stack = kernels[None] if single else kernels
+    out = _inverse_crop(image_f * _kernel_spectra(stack, spectra), spectra, stack.shape[-2:])
+    # Copy out of the padded buffer so the caller does not keep the whole (n, P, Q) alive.
+    return np.ascontiguousarray(out[0] if single else out)
+
+
+# --------------------------------------------------------------------------------------------
+# Overlap and flatness (FFT moments)
+# --------------------------------------------------------------------------------------------
+
+
+def _check_footprint_for(spectra: PartSpectra, footprint: np.ndarray) -> np.ndarray:
+    footprint = _check_footprint(footprint)
+    kh_max, kw_max = spectra.max_kernel_shape
+    if footprint.shape[0] > kh_max or footprint.shape[1] > kw_max:
+        raise InvalidInputError(
+            f"footprint shape {footprint.shape} exceeds max_kernel_shape {spectra.max_kernel_shape}"
+        )
+    return footprint
+
+
+def overlap_counts(spectra: PartSpectra, footprint: np.ndarray) -> np.ndarray:
+    """Number of mask pixels under the footprint for every anchor pixel (H_o, paper eq. 2).
+
+    Parameters
+    ----------
+    spectra : PartSpectra
+        The view's spectra.
+    footprint : (kh, kw) bool
+        Contact surface, odd sides, no larger than ``spectra.max_kernel_shape``.
+
+    Returns
+    -------
+    (H, W) float64
+        Exact non-negative integers (the FFT result rounded).
+    """
+    footprint = _check_footprint_for(spectra, footprint)
+    counts = correlate_spectrum(spectra.mask_f, footprint.astype(np.float64), spectra)
+    # The true values are integers; FFT round-off is far below 0.5, so rounding makes them exact.
+    return np.maximum(np.rint(counts), 0.0)
+
+
+def _check_moment_range(kernels: np.ndarray) -> None:
+    """Raise if n * Sxx could reach 2**53, beyond which the integer moments are not exact."""
+    n_max = kernels[0].sum()
+    if n_max * max(kernels[3].sum(), kernels[5].sum()) >= 2.0**53:
+        raise InvalidInputError(
+            f"footprint of shape {kernels.shape[1:]} is too large for exact plane moments"
+        )
+
+
+def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact product ``a * b = hi + lo`` of float64 arrays (Dekker's algorithm)."""
+    hi = a * b
+    split = 134217729.0  # 2**27 + 1
+    t = split * a
+    a_hi = t - (t - a)
+    a_lo = a - a_hi
+    t = split * b
+    b_hi = t - (t - b)
+    b_lo = b - b_hi
+    lo = ((a_hi * b_hi - hi) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+    return hi, lo
+
+
+def _exact_det2(mxx: np.ndarray, mxy: np.ndarray, myy: np.ndarray) -> np.ndarray:
+    """``mxx * myy - mxy**2`` for integer-valued float64 arrays below 2**53 in magnitude.
+
+    The products are formed exactly (as hi + lo pairs), so the result is 0 exactly when the
+    determinant is 0 and is otherwise correctly signed and accurate to rounding.
+    """
+    p_hi, p_lo = _two_product(mxx, myy)
+    q_hi, q_lo = _two_product(mxy, mxy)
+    # p_hi - q_hi is exact when the two are close (Sterbenz) and p_lo - q_lo is a difference
+    # of integers below 2**53, hence exact: only the final sum rounds.
+    return (p_hi - q_hi) + (p_lo - q_lo)
+
+
+def plane_residual_rms(
+    spectra: PartSpectra, footprint: np.ndarray, *, pixel_size_mm: float
+) -> np.ndarray:
+    """RMS residual of a least-squares plane through the heights under the footprint.
+
+    For every anchor pixel the plane ``z = a + b*dx + c*dy`` is fitted to the heights of the
+    mask pixels under the footprint and ``sqrt(RSS / n)`` is returned, ``n`` the number of those
+    pixels.  The fit's residual is unique even when the points do not fix a plane (one pixel,
+    pixels on a line): those anchors get the minimum-norm (pseudo-inverse) fit's residual.
+
+    Parameters
+    ----------
+    spectra : PartSpectra
+        The view's spectra.
+    footprint : (kh, kw) bool
+        Contact surface, odd sides, no larger than ``spectra.max_kernel_shape``.
+    pixel_size_mm : float
+        Pixel size (mm), > 0.  The residual does not depend on it (scaling ``dx`` and ``dy``
+        only rescales ``b`` and ``c``); it is checked and kept for symmetry with the callers.
+
+    Returns
+    -------
+    (H, W) float64
+        RMS residual (mm), NaN where no mask pixel lies under the footprint.  FFT round-off
+        leaves a noise floor on perfect planes of a few 1e-8 times the largest
+        ``|height - z0_mm|`` in the view (2e-6 mm for a plane spanning 110 mm of height).
+
+    Notes
+    -----
+    Every sum is an FFT correlation: ``g, g*dx, g*dy, g*dx^2, g*dx*dy, g*dy^2`` against the
+    mask, ``g, g*dx, g*dy`` against ``z`` and ``g`` against ``z^2`` (``g`` the footprint).  The
+    offsets are taken in pixels, so the mask-only moments are integers and are rounded to be
+    exact; the plane is then solved in centred form, where the 2x2 slope system
+    ``M = n * scatter(dx, dy)`` is an exact integer matrix whose determinant (computed
+    exactly) is zero exactly when the pixels are collinear; there the pseudo-inverse of M is
+    used, which gives the (unique) least-squares residual.
+    """
+    _check_pixel_size(pixel_size_mm)
+    footprint = _check_footprint_for(spectra, footprint)
+    kh, kw = footprint.shape
+    g = footprint.astype(np.float64)
+    # Integer offsets in pixels (see pixel_size_mm above): the mask moments become integers.
+    di, dj = np.mgrid[-(kh // 2) : kh // 2 + 1, -(kw // 2) : kw // 2 + 1].astype(np.float64)
+    kernels = np.stack([g, g * dj, g * di, g * dj * dj, g * dj * di, g * di * di])
+    _check_moment_range(kernels)
+    kf = _kernel_spectra(kernels, spectra)
+    products = np.concatenate(
+        [
+            spectra.mask_f * kf,  # n, Sx, Sy, Sxx, Sxy, Syy
+            spectra.z_f * kf[:3],  # Sz, Sxz, Syz
+            spectra.z2_f * kf[:1],  # Szz
+        ]
+    )
+    sums = _inverse_crop(products, spectra, (kh, kw))
+
+    # The mask moments are integers (offsets in pixels) up to ~1e-9 round-off: rounding makes
+    # them exact, so singular systems (one pixel, collinear pixels) are recognised exactly.
+    n, sx, sy, sxx, sxy, syy = np.rint(sums[:6]).astype(np.int64)
+    sz, sxz, syz, szz = sums[6:]
+
+    # Centred form, every sum scaled by n to stay integer: M = [[mxx, mxy], [mxy, myy]] is n
+    # times the scatter matrix of the offsets, (cx, cy) n times their scatter with z, czz n
+    # times the scatter of z.  Then n * RSS = czz - c^T M^+ c (M^+ the pseudo-inverse).
+    # int64 keeps mxx, mxy, myy exact; _check_moment_range keeps them below 2**53, i.e. exact
+    # in float64 as well.
+    mxx = (n * sxx - sx * sx).astype(np.float64)
+    mxy = (n * sxy - sx * sy).astype(np.float64)
+    myy = (n * syy - sy * sy).astype(np.float64)
+    nf = n.astype(np.float64)
+    cx = nf * sxz - sx * sz
+    cy = nf * syz - sy * sz
+    czz = nf * szz - sz * sz
+
+    # c^T M^+ c: with the adjugate where M is regular; M = trace * u u^T where it has rank 1,
+    # so M^+ = M / trace**2; 0 where M = 0 (n <= 1).
+    det = _exact_det2(mxx, mxy, myy)  # exactly 0 iff the pixels are collinear (or n <= 1)
+    trace = mxx + myy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        regular = (myy * cx * cx - 2.0 * mxy * cx * cy + mxx * cy * cy) / det
+        rank1 = (mxx * cx * cx + 2.0 * mxy * cx * cy + myy * cy * cy) / (trace * trace)
+        explained = np.where(det > 0, regular, np.where(trace > 0, rank1, 0.0))
+        rss_n = np.maximum(czz - explained, 0.0)  # round-off can push it slightly below 0
+    # With as many pixels as the fit has free parameters (1 or 2 pixels, 3 not collinear) the
+    # plane passes through every pixel: set RSS to exactly 0, as sqrt would blow the round-off
+    # of czz - explained (~1e-13) up to ~1e-7 mm.
+    rss_n[(n <= 2) | ((n == 3) & (det > 0))] = 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rms = np.sqrt(rss_n) / nf  # sqrt(RSS / n) = sqrt(n * RSS) / n
+    rms[n <= 0] = np.nan
+    return rms
+
+
+# --------------------------------------------------------------------------------------------
+# Direct (shift-and-accumulate) filters
+# --------------------------------------------------------------------------------------------
+
+
+def paper_roughness(mask: np.ndarray, height_mm: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    """The paper's smoothness measure (sec. 3.4): mean ``|z_anchor - z|`` under the footprint.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+        True where the part is.
+    height_mm : (H, W) float32
+        Surface height (mm), read only under ``mask``.
+    footprint : (kh, kw) bool
+        Contact surface, odd sides.
+
+    Returns
+    -------
+    (H, W) float64
+        Mean absolute height difference (mm) between the anchor pixel and the mask pixels
+        under the footprint; NaN where the anchor is off the mask, or where no mask pixel lies
+        under the footprint (possible when the footprint's centre element is False).
+    """
+    mask = _check_view(mask, height_mm)
+    footprint = _check_footprint(footprint)
+    h, w = mask.shape
+    kh, kw = footprint.shape
+    a, b = kh // 2, kw // 2
+    z = np.where(mask, np.asarray(height_mm, dtype=np.float64), 0.0)
+    # Pad by the kernel half-sizes so each offset is a plain slice; padded pixels are off-mask.
+    zp = np.pad(z, ((a, a), (b, b)))
+    mp = np.pad(mask, ((a, a), (b, b)))
+    off_p = ~mp
+
+    total = np.zeros((h, w))
+    count = np.zeros((h, w))
+    diff = np.empty((h, w))
+    for i, j in zip(*np.nonzero(footprint), strict=True):
+        # Image pixel (r + i - a, c + j - b) sits at padded (r + i, c + j); slices are views,
+        # so each step allocates nothing.
+        np.subtract(zp[i : i + h, j : j + w], z, out=diff)
+        np.abs(diff, out=diff)
+        np.copyto(diff, 0.0, where=off_p[i : i + h, j : j + w])
+        total += diff
+        count += mp[i : i + h, j : j + w]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rough = total / count
+    rough[~mask | (count == 0)] = np.nan
+    return rough
+
+
+def collision_mask(
+    mask: np.ndarray, height_mm: np.ndarray, footprint: np.ndarray, *, compliance_mm: float
+) -> np.ndarray:
+    """Anchors where the pad would hit material standing above the anchor.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+        True where the part is.
+    height_mm : (H, W) float32
+        Surface height (mm), read only under ``mask``.
+    footprint : (kh, kw) bool
+        Contact surface, odd sides.
+    compliance_mm : float
+        How far (mm, >= 0) the pad may be pushed in; material up to this much above the anchor
+        height does not collide.
+
+    Returns
+    -------
+    (H, W) bool
+        True where the anchor is on the mask and some mask pixel under the footprint is higher
+        than ``height[anchor] + compliance_mm`` (by more than 1e-4 mm, so that equal heights
+        never collide); False where the anchor is off the mask.
+    """
+    mask = _check_view(mask, height_mm)
+    footprint = _check_footprint(footprint)
+    compliance_mm = float(compliance_mm)
+    if not (np.isfinite(compliance_mm) and compliance_mm >= 0):
+        raise InvalidInputError(f"compliance_mm must be finite and >= 0, got {compliance_mm}")
+    if not footprint.any() or not mask.any():
+        return np.zeros(mask.shape, dtype=bool)
+    z = np.where(mask, np.asarray(height_mm, dtype=np.float32), np.float32(-np.inf))
+    # cv2.dilate's default anchor is the kernel centre and it does not flip the kernel:
+    # highest[r, c] = max over footprint[i, j] of z[r + i - kh//2, c + j - kw//2] (tested);
+    # -inf outside the image so the border never raises the maximum.
+    highest = cv2.dilate(
+        z,
+        footprint.astype(np.uint8),
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=-np.inf,
+    )
+    with np.errstate(invalid="ignore"):
+        hit = highest.astype(np.float64) > z.astype(np.float64) + (
+            compliance_mm + _COLLISION_TOL_MM
+        )
+    return hit & mask
+
+
+# --------------------------------------------------------------------------------------------
+# Scores and centre-of-gravity heatmap
+# --------------------------------------------------------------------------------------------
+
+
+def smoothness_score(roughness_mm: np.ndarray, *, compliance_mm: float) -> np.ndarray:
+    """Turn a roughness (mm) into a smoothness score in [0, 1], higher = smoother.
+
+    Parameters
+    ----------
+    roughness_mm : (H, W) float
+        Roughness, e.g. from :func:`paper_roughness` or :func:`plane_residual_rms`.
+    compliance_mm : float
+        Roughness at which the score reaches 0; must be > 0.
+
+    Returns
+    -------
+    (H, W) float64
+        ``clip(1 - roughness_mm / compliance_mm, 0, 1)``, 0 where the roughness is NaN.
+    """
+    compliance_mm = float(compliance_mm)
+    if not (np.isfinite(compliance_mm) and compliance_mm > 0):
+        raise InvalidInputError(f"compliance_mm must be finite and > 0, got {compliance_mm}")
+    score = np.clip(1.0 - np.asarray(roughness_mm, dtype=np.float64) / compliance_mm, 0.0, 1.0)
+    return np.where(np.isnan(score), 0.0, score)
+
+
+def pixel_centroid_xy_mm(mask: np.ndarray, *, pixel_size_mm: float) -> tuple[float, float]:
+    """The paper's centre of gravity: the mean ``(x, y)`` of the mask pixel centres (mm).
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+        True where the part is.
+    pixel_size_mm : float
+        Pixel size (mm), > 0.
+
+    Returns
+    -------
+    tuple[float, float]
+        ``(x_mm, y_mm)`` in the view plane.
+
+    Raises
+    ------
+    ValueError
+        If the mask is empty.
+    """
+    mask = _check_view(mask)
+    pixel_size_mm = _check_pixel_size(pixel_size_mm)
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        raise InvalidInputError("cannot take the centroid of an empty mask")
+    return (
+        float((cols.mean() + 0.5) * pixel_size_mm),
+        float((rows.mean() + 0.5) * pixel_size_mm),
+    )
+
+
+def cog_heatmap(
+    mask: np.ndarray, cog_xy_mm: tuple[float, float], *, pixel_size_mm: float
+) -> np.ndarray:
+    """Closeness to the centre of gravity (paper eq. 3): ``H_cog = D_max - d``.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+        True where the part is.
+    cog_xy_mm : tuple[float, float]
+        ``(x, y)`` of the centre of gravity projected onto the view plane (mm); it may lie off
+        the part.
+    pixel_size_mm : float
+        Pixel size (mm), > 0.
+
+    Returns
+    -------
+    (H, W) float64
+        ``max(D_max - d, 0)`` for every pixel, ``d`` the distance (mm) from the pixel centre to
+        the centre of gravity and ``D_max`` the largest ``d`` over the mask; all zeros if the
+        mask is empty.
+    """
+    mask = _check_view(mask)
+    pixel_size_mm = _check_pixel_size(pixel_size_mm)
+    cx, cy = (float(v) for v in cog_xy_mm)
+    if not (np.isfinite(cx) and np.isfinite(cy)):
+        raise InvalidInputError(f"cog_xy_mm must be finite, got {cog_xy_mm!r}")
+    h, w = mask.shape
+    if not mask.any():
+        return np.zeros((h, w))
+    x = (np.arange(w) + 0.5) * pixel_size_mm - cx
+    y = (np.arange(h) + 0.5) * pixel_size_mm - cy
+    d = np.hypot(x[None, :], y[:, None])
+    return np.maximum(d[mask].max() - d, 0.0)
+
+
+def normalise(heatmap: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """Scale a heatmap by its maximum over ``where`` (the paper's H-tilde, eq. 4).
+
+    Parameters
+    ----------
+    heatmap : (H, W) float
+        Heatmap values; NaN allowed.
+    where : (H, W) bool
+        Pixels whose maximum sets the scale (usually the mask).
+
+    Returns
+    -------
+    (H, W) float64
+        ``heatmap / max(heatmap[where])`` (NaN ignored in the maximum, NaN -> 0 in the result);
+        all zeros if ``where`` selects no finite value or that maximum is <= 0.
+    """
+    heatmap = np.asarray(heatmap, dtype=np.float64)
+    where = np.asarray(where, dtype=bool)
+    if where.shape != heatmap.shape:
+        raise InvalidInputError(
+            f"where has shape {where.shape}, expected the heatmap's shape {heatmap.shape}"
+        )
+    values = heatmap[where]
+    values = values[~np.isnan(values)]
+    if values.size == 0:
+        return np.zeros(heatmap.shape)
+    top = values.max()
+    if not top > 0:
+        return np.zeros(heatmap.shape)
+    scaled = heatmap / top
+    return np.where(np.isnan(scaled), 0.0, scaled)

@@ -1,0 +1,198 @@
+"""Orthographic depth projections of the part from six sides (paper 3.1).
+
+An Open3D ``RaycastingScene`` casts one ray per pixel centre.  For a view named ``+z``
+the viewer sits on the +z side of the part's frame and rays travel along -z.  Each view
+has its own pixel frame: x along the image columns, y along the rows, z towards the
+viewer (the view axis), origin at the corner of the part's extent, so that a pixel
+``(row, col)`` with height ``h`` is the point ``((col + 0.5) * px, (row + 0.5) * px, h)``
+and ``object_from_pixel`` maps it into the object frame (the file's axes, mm).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .frames import principal_frame, world_frame
+from .part import Part
+
+__all__ = ["VIEW_NAMES", "View", "project_part", "view_frame"]
+
+VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")
+# Image x axis of each view, in the part frame; image y = view axis x image x (right-handed).
+_IMAGE_X = {"z": np.array([1.0, 0, 0]), "x": np.array([0, 1.0, 0]), "y": np.array([1.0, 0, 0])}
+_MARGIN_MM = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class View:
+    """One orthographic projection of the part.
+
+    Attributes
+    ----------
+    name : str
+        ``+z``, ``-z``, ``+x``, ``-x``, ``+y`` or ``-y``: the side the viewer is on, in
+        the frame the views are taken in (the part's principal frame, or the file's axes).
+    direction : (3,) float64
+        Unit ray direction in the object frame (the viewer looks along it).
+    object_from_pixel : (4, 4) float64
+        Rigid transform from the pixel frame (mm) to the object frame (mm).
+    pixel_size_mm : float
+    height_mm : (H, W) float32
+        Height of the first surface hit above the part's lowest point along the view
+        axis; NaN where the ray misses.
+    mask : (H, W) bool
+        b_w of the paper: True where the ray hits the part.
+    normals : (H, W, 3) float32
+        Unit face normal at each hit, object frame, facing the viewer; 0 on a miss.
+    kept : bool
+        False if discarded by the valid-pixel rule; ``reason`` then says why.
+    """
+
+    name: str
+    direction: np.ndarray
+    object_from_pixel: np.ndarray
+    pixel_size_mm: float
+    height_mm: np.ndarray
+    mask: np.ndarray
+    normals: np.ndarray
+    kept: bool = True
+    reason: str = ""
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.mask.shape
+
+    @property
+    def valid_pixels(self) -> int:
+        return int(np.count_nonzero(self.mask))
+
+    def pixel_to_object(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Object-frame points (n, 3) mm of the surface at pixels (rows, cols)."""
+        px = self.pixel_size_mm
+        p = np.stack(
+            [
+                (np.asarray(cols) + 0.5) * px,
+                (np.asarray(rows) + 0.5) * px,
+                self.height_mm[rows, cols],
+            ],
+            axis=-1,
+        ).astype(np.float64)
+        return p @ self.object_from_pixel[:3, :3].T + self.object_from_pixel[:3, 3]
+
+    def object_to_pixel_xy(self, points_mm: np.ndarray) -> np.ndarray:
+        """Pixel-frame (x, y) in mm of object-frame points (n, 3)."""
+        r, t = self.object_from_pixel[:3, :3], self.object_from_pixel[:3, 3]
+        return ((np.asarray(points_mm, dtype=np.float64) - t) @ r)[..., :2]
+
+
+def view_frame(part: Part, views: str = "principal") -> np.ndarray:
+    """``object_from_frame`` of the frame the six views are taken in (4, 4), mm."""
+    if views == "world":
+        return world_frame(part.center_of_gravity_mm)
+    return principal_frame(part.vertices_mm, part.triangles, part.center_of_gravity_mm)
+
+
+def project_part(
+    part: Part,
+    *,
+    pixel_size_mm: float = 1.0,
+    views: str = "principal",
+    min_view_fraction: float = 0.6,
+) -> tuple[View, ...]:
+    """Project *part* from its six sides.
+
+    Parameters
+    ----------
+    part : Part
+    pixel_size_mm : float
+        Pixel edge; pixel centres sit at half-pixel offsets from the corner of the part's
+        extent, so a face covers as many pixels as its area in pixels.
+    views : {"principal", "world"}
+        Take the views along the part's principal axes or the file's own axes.
+    min_view_fraction : float
+        Views with fewer valid pixels than this fraction of the largest view's count
+        are marked ``kept=False`` (paper 3.1, 60 %).
+
+    Returns
+    -------
+    tuple of View
+        In the order of :data:`VIEW_NAMES`.
+    """
+    from ._open3d import import_open3d
+
+    o3d = import_open3d()
+    object_from_frame = view_frame(part, views)
+    rotation = object_from_frame[:3, :3]
+    # Rays are cast in the view frame, centred on the centre of gravity: small float32
+    # coordinates keep hits precise for parts far from the file's origin.
+    local = (part.vertices_mm - object_from_frame[:3, 3]) @ rotation
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(local.astype(np.float32), part.triangles.astype(np.uint32))
+
+    result = []
+    for name in VIEW_NAMES:
+        axis_index = "xyz".index(name[1])
+        view_axis = np.zeros(3)
+        view_axis[axis_index] = 1.0 if name[0] == "+" else -1.0
+        image_x = _IMAGE_X[name[1]]
+        image_y = np.cross(view_axis, image_x)
+        basis = np.stack([image_x, image_y, view_axis], axis=1)  # frame_from_pixel rotation
+        lo_p, hi_p = _extent(lo, hi, basis)
+        cols = _pixel_count(hi_p[0] - lo_p[0], pixel_size_mm)
+        rows = _pixel_count(hi_p[1] - lo_p[1], pixel_size_mm)
+        xs = lo_p[0] + (np.arange(cols) + 0.5) * pixel_size_mm
+        ys = lo_p[1] + (np.arange(rows) + 0.5) * pixel_size_mm
+        start = hi_p[2] + _MARGIN_MM
+        rays = np.empty((rows, cols, 6), np.float32)
+        rays[..., :3] = (
+            xs[None, :, None] * image_x + ys[:, None, None] * image_y + start * view_axis
+        )
+        rays[..., 3:] = -view_axis
+        hit = scene.cast_rays(o3d.core.Tensor(rays))
+        t = hit["t_hit"].numpy()
+        mask = np.isfinite(t)
+        height = np.where(mask, (start - t) - lo_p[2], np.nan).astype(np.float32)
+        n_local = hit["primitive_normals"].numpy().astype(np.float64)
+        n_local = np.where((n_local @ view_axis)[..., None] < 0, -n_local, n_local)
+        normals = np.where(mask[..., None], n_local @ rotation.T, 0.0).astype(np.float32)
+        frame_from_pixel = np.eye(4)
+        frame_from_pixel[:3, :3] = basis
+        frame_from_pixel[:3, 3] = basis @ lo_p
+        result.append(
+            View(
+                name=name,
+                direction=-(rotation @ view_axis),
+                object_from_pixel=object_from_frame @ frame_from_pixel,
+                pixel_size_mm=float(pixel_size_mm),
+                height_mm=height,
+                mask=mask,
+                normals=normals,
+            )
+        )
+    return tuple(_apply_view_rule(result, min_view_fraction))
+
+
+def _extent(lo: np.ndarray, hi: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max of the part's box along the pixel axes (the basis only permutes/flips)."""
+    a, b = lo @ basis, hi @ basis
+    return np.minimum(a, b), np.maximum(a, b)
+
+
+def _pixel_count(length_mm: float, pixel_size_mm: float) -> int:
+    # The tolerance keeps an exact multiple (300 mm at 1 mm) from gaining an empty column.
+    return max(1, math.ceil(length_mm / pixel_size_mm - 1e-9))
+
+
+def _apply_view_rule(views: list[View], min_fraction: float) -> list[View]:
+    largest = max(v.valid_pixels for v in views)
+    out = []
+    for v in views:
+        if largest == 0 or v.valid_pixels < min_fraction * largest:
+            reason = f"{v.valid_pixels} valid pixels < {min_fraction:.0%} of the largest view's {largest}"
+            v = replace(v, kept=False, reason=reason)
+        out.append(v)
+    return out

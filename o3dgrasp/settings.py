@@ -1,0 +1,153 @@
+"""Settings of a grasp-generation run: frozen dataclasses, validated on construction.
+
+Every length is in millimetres (the internal unit), whatever units the part file uses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+from .errors import InvalidInputError
+
+__all__ = ["UNITS_TO_MM", "Settings", "Weights"]
+
+#: Millimetres per unit of each length unit a part file may declare (``--units``).
+UNITS_TO_MM: dict[str, float] = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+
+VIEW_MODES = ("principal", "world")
+COG_MODES = ("mass", "projection")
+SMOOTHNESS_MODES = ("plane", "paper")
+
+
+def _positive(name: str, value: float) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"`{name}` must be a number, got {value!r}") from None
+    if not math.isfinite(number) or number <= 0:
+        raise InvalidInputError(f"`{name}` must be > 0, got {value!r}")
+    return number
+
+
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise InvalidInputError(f"`{name}` must be one of {', '.join(choices)}; got {value!r}")
+    return value
+
+
+@dataclass(frozen=True, slots=True)
+class Weights:
+    """Weights of the combined heatmap (paper eq. 4); defaults from paper section 5.2.
+
+    Parameters
+    ----------
+    og, ow : float
+        Overlap normalised by the gripper area (H_og) and by the workpiece area (H_ow).
+    cog : float
+        Closeness to the centre of gravity (H_cog).
+    s : float
+        Surface smoothness (H_s).
+    """
+
+    og: float = 1.8
+    ow: float = 0.01
+    cog: float = 1.5
+    s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InvalidInputError(f"weight `{f.name}` must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise InvalidInputError(f"weight `{f.name}` must be finite and >= 0, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+        if self.og + self.ow + self.cog + self.s == 0:
+            raise InvalidInputError("weights must not all be 0")
+
+    @classmethod
+    def parse(cls, text: str) -> Weights:
+        """Parse ``"og=1.8,ow=0.01,cog=1.5,s=0.5"``; keys left out keep their defaults."""
+        names = {f.name for f in fields(cls)}
+        values: dict[str, float] = {}
+        for item in filter(None, (part.strip() for part in text.split(","))):
+            key, sep, raw = item.partition("=")
+            key = key.strip()
+            if not sep or key not in names:
+                raise InvalidInputError(
+                    f"bad weights {text!r}: expected key=value pairs with keys "
+                    f"{', '.join(sorted(names))}, got {item!r}"
+                )
+            if key in values:
+                raise InvalidInputError(f"bad weights {text!r}: `{key}` given twice")
+            try:
+                values[key] = float(raw)
+            except ValueError:
+                raise InvalidInputError(
+                    f"bad weights {text!r}: `{key}` must be a number, got {raw.strip()!r}"
+                ) from None
+        return cls(**values)
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """How grasps are generated.  All lengths in mm.
+
+    Parameters
+    ----------
+    pixel_size_mm : float
+        Edge of one projection pixel (paper 3.1).
+    grid_mm : (float, float)
+        Cell size (g_w, g_h) of the grasp grid (paper 4.2); grasps closer than g_w / 2
+        to a better one are dropped.
+    weights : Weights
+        Weights of the combined heatmap (paper eq. 4).
+    views : {"principal", "world"}
+        View axes: the part's own principal frame (default), or the file's axes.
+    min_view_fraction : float
+        A view with fewer valid pixels than this fraction of the largest view's is
+        discarded (paper 3.1: 60 %).
+    cog : {"mass", "projection"}
+        Centre of gravity: the part's 3-D centre of mass, or the paper's pixel centroid.
+    smoothness : {"plane", "paper"}
+        RMS residual of a least-squares plane under the footprint, or the paper's mean
+        height difference to the anchor pixel.
+    max_grasps : int or None
+        Keep at most this many grasps per gripper (None: all).
+    """
+
+    pixel_size_mm: float = 1.0
+    grid_mm: tuple[float, float] = (10.0, 10.0)
+    weights: Weights = field(default_factory=Weights)
+    views: str = "principal"
+    min_view_fraction: float = 0.6
+    cog: str = "mass"
+    smoothness: str = "plane"
+    max_grasps: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pixel_size_mm", _positive("pixel_size_mm", self.pixel_size_mm))
+        grid = tuple(self.grid_mm) if isinstance(self.grid_mm, tuple | list) else ()
+        if len(grid) != 2:
+            raise InvalidInputError(f"`grid_mm` must be two sizes (g_w, g_h), got {self.grid_mm!r}")
+        object.__setattr__(self, "grid_mm", tuple(_positive("grid_mm", g) for g in grid))
+        if not isinstance(self.weights, Weights):
+            raise InvalidInputError(f"`weights` must be a Weights, got {self.weights!r}")
+        _choice("views", self.views, VIEW_MODES)
+        _choice("cog", self.cog, COG_MODES)
+        _choice("smoothness", self.smoothness, SMOOTHNESS_MODES)
+        fraction = self.min_view_fraction
+        if not isinstance(fraction, int | float) or not 0 <= fraction <= 1:
+            raise InvalidInputError(f"`min_view_fraction` must be in [0, 1], got {fraction!r}")
+        if self.max_grasps is not None and (
+            isinstance(self.max_grasps, bool)
+            or not isinstance(self.max_grasps, int)
+            or self.max_grasps < 1
+        ):
+            raise InvalidInputError(
+                f"`max_grasps` must be a positive integer, got {self.max_grasps!r}"
+            )

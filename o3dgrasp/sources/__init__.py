@@ -1,0 +1,1 @@
+"""Where part geometry comes from: each source turns a file into a triangle mesh."""

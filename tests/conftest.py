@@ -1,0 +1,62 @@
+"""Shared test helpers: parts built in the test, with known answers."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from o3dgrasp import shapes
+from o3dgrasp._open3d import import_open3d
+from o3dgrasp.gripper import Gripper, Pad
+from o3dgrasp.part import make_part
+
+# Our runs never talk to Rerun's usage-data service (the SDK's viewer/CLI honour CI).
+os.environ.setdefault("CI", "1")
+
+
+def write_mesh(path, vertices, triangles) -> str:
+    """Write a mesh with Open3D (format from the suffix) and return the path as str."""
+    o3d = import_open3d()
+    path = str(path)
+    if path.lower().endswith((".glb", ".gltf")):
+        mesh = o3d.t.geometry.TriangleMesh()
+        mesh.vertex.positions = o3d.core.Tensor(np.asarray(vertices, np.float32))
+        mesh.triangle.indices = o3d.core.Tensor(np.asarray(triangles, np.int64))
+        ok = o3d.t.io.write_triangle_mesh(path, mesh)
+    else:
+        mesh = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(np.asarray(vertices, np.float64)),
+            o3d.utility.Vector3iVector(np.asarray(triangles, np.int32)),
+        )
+        mesh.compute_triangle_normals()
+        ok = o3d.io.write_triangle_mesh(path, mesh)
+    assert ok, path
+    return path
+
+
+def circle_gripper(
+    diameter_mm: float, *, compliance_mm: float = 1.0, name: str | None = None
+) -> Gripper:
+    return Gripper(
+        name or f"pad{diameter_mm:g}",
+        "vacuum",
+        compliance_mm,
+        (Pad("circle", 0.0, 0.0, diameter_mm=diameter_mm),),
+    )
+
+
+def plate_part(**kwargs):
+    return make_part(*shapes.plate_with_holes(**kwargs), path="plate")
+
+
+@pytest.fixture(scope="session")
+def holed_plate():
+    """The 300 x 200 x 2 benchmark plate with six asymmetric holes."""
+    return plate_part()
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

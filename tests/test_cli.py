@@ -1,0 +1,164 @@
+"""The command line as a user meets it: output, JSON, exit codes and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from o3dgrasp import shapes
+from o3dgrasp.cli import main
+
+from .conftest import write_mesh
+
+ROOT = Path(__file__).resolve().parents[1]
+PLATE = str(ROOT / "samples/parts/plate_holes.stl")
+SMALL = str(ROOT / "samples/grippers/pad_small.toml")
+LARGE = str(ROOT / "samples/grippers/pad_large.toml")
+
+
+def test_grasp_writes_json_of_the_documented_shape(tmp_path, capsys):
+    out = tmp_path / "grasps.json"
+    assert (
+        main(["grasp", PLATE, "-g", SMALL, "-g", LARGE, "--out", str(out), "--max-grasps", "20"])
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert "selected: pad_large" in printed and "rank" in printed and f"wrote {out}" in printed
+    doc = json.loads(out.read_text())
+    assert doc["version"] == "0.1.0" and doc["units"] == "mm"
+    assert set(doc["part"]) >= {"path", "center_of_gravity", "bbox_min", "bbox_max"}
+    assert doc["settings"]["pixel_size"] == 1.0 and doc["settings"]["grid"] == [10.0, 10.0]
+    assert doc["settings"]["weights"] == {"og": 1.8, "ow": 0.01, "cog": 1.5, "s": 0.5}
+    assert {v["name"] for v in doc["views"]} == {"+z", "-z", "+x", "-x", "+y", "-y"}
+    assert doc["selected_gripper"] == doc["grippers"][0]["name"] == "pad_large"
+    assert doc["grippers"][0]["selection_score"] >= doc["grippers"][1]["selection_score"]
+    g = doc["grippers"][0]["grasps"][0]
+    assert set(g) >= {
+        "rank",
+        "score",
+        "view",
+        "position",
+        "approach",
+        "quaternion_xyzw",
+        "matrix",
+        "overlap_gripper",
+        "overlap_workpiece",
+        "cog",
+        "smoothness",
+    }
+    assert len(doc["grippers"][0]["grasps"]) == 20
+    m = g["matrix"]
+    assert m[3] == [0, 0, 0, 1] and [row[3] for row in m[:3]] == g["position"]
+    assert [row[2] for row in m[:3]] == g["approach"]
+
+
+def test_output_is_in_the_files_units(tmp_path, capsys):
+    v, t = shapes.box((0.3, 0.2, 0.002), center=(0.15, 0.1, 0.001))
+    part = write_mesh(tmp_path / "plate_m.stl", v, t)
+    out = tmp_path / "g.json"
+    assert (
+        main(["grasp", part, "-g", SMALL, "--units", "m", "--out", str(out), "--max-grasps", "3"])
+        == 0
+    )
+    doc = json.loads(out.read_text())
+    assert doc["units"] == "m"
+    assert doc["part"]["bbox_max"] == pytest.approx([0.3, 0.2, 0.002], abs=1e-7)
+    assert doc["grippers"][0]["grasps"][0]["position"][0] == pytest.approx(0.15, abs=0.002)
+    assert "position (m)" in capsys.readouterr().out
+
+
+def test_same_run_twice_gives_identical_bytes(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    for out in (a, b):
+        assert main(["-q", "grasp", PLATE, "-g", SMALL, "--out", str(out)]) == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+def _run_error(capsys, argv, tmp_path):
+    out = tmp_path / "never.json"
+    code = main([*argv, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("o3dgrasp: error: ") and err.count("\n") == 1, err
+    assert not out.exists() and not list(tmp_path.glob(".never.json*"))
+    return err
+
+
+def _file(path, data):
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda d: d / "missing.stl", "missing.stl: no such file"),
+        (lambda d: _file(d / "empty.stl", b""), "empty.stl: the file is empty"),
+        (lambda d: _file(d / "junk.stl", b"junk\n" * 9), "junk.stl: cannot read a mesh"),
+    ],
+)
+def test_bad_part_is_one_line_exit_2_and_no_file(tmp_path, capsys, make, words):
+    err = _run_error(capsys, ["grasp", str(make(tmp_path)), "-g", SMALL], tmp_path)
+    assert words in err
+
+
+@pytest.mark.parametrize(
+    ("toml", "words"),
+    [
+        ('[[pads]]\nshape = "oval"\ndiameter = 3\n', "unknown pad shape 'oval'"),
+        ('colour = "red"\n[[pads]]\nshape = "circle"\ndiameter = 3\n', "unknown key 'colour'"),
+        ('[[pads]]\nshape = "circle"\ndiameter = 0\n', "must be > 0"),
+    ],
+)
+def test_bad_gripper_is_one_line_exit_2(tmp_path, capsys, toml, words):
+    g = tmp_path / "bad.toml"
+    g.write_text(toml)
+    err = _run_error(capsys, ["grasp", PLATE, "-g", str(g)], tmp_path)
+    assert "bad.toml" in err and words in err
+
+
+@pytest.mark.parametrize(
+    ("option", "words"),
+    [
+        (["--weights", "og=1.8,xx=2"], "bad weights"),
+        (["--weights", "og=-1"], "weight `og` must be finite and >= 0"),
+        (["--weights", "og=0,ow=0,cog=0,s=0"], "must not all be 0"),
+        (["--pixel-size", "0"], "`pixel_size_mm` must be > 0"),
+        (["--max-grasps", "0"], "--max-grasps must be >= 1"),
+    ],
+)
+def test_bad_settings_are_one_line_exit_2(tmp_path, capsys, option, words):
+    err = _run_error(capsys, ["grasp", PLATE, "-g", SMALL, *option], tmp_path)
+    assert words in err
+
+
+def test_unwritable_output_fails_before_any_work(tmp_path, capsys):
+    code = main(["grasp", PLATE, "-g", SMALL, "--out", str(tmp_path / "no" / "such" / "dir.json")])
+    assert code == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_help_is_instant_and_imports_nothing_heavy():
+    code = (
+        "import sys, contextlib, io\n"
+        "from o3dgrasp.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    try: main(['grasp', '--help'])\n"
+        "    except SystemExit: pass\n"
+        "heavy = [m for m in ('open3d', 'scipy', 'cv2', 'rerun', 'numpy') if m in sys.modules]\n"
+        "print(heavy)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    assert out.strip() == "[]"
+
+
+def test_module_entry_point_runs():
+    out = subprocess.run(
+        [sys.executable, "-m", "o3dgrasp", "--version"], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "o3dgrasp 0.1.0"

@@ -1,0 +1,107 @@
+"""Grid maxima, the spacing filter and poses against brute-force references."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from o3dgrasp.grasps import cell_maxima, quaternion_xyzw, spacing_filter, tcp_rotation
+
+
+def _cell_maxima_reference(score, candidates, pixel, grid):
+    best = {}
+    for r in range(score.shape[0]):
+        for c in range(score.shape[1]):
+            if not candidates[r, c]:
+                continue
+            cell = (int((r + 0.5) * pixel // grid[1]), int((c + 0.5) * pixel // grid[0]))
+            if cell not in best or score[r, c] > score[best[cell]]:
+                best[cell] = (r, c)  # scanning in (row, col) order keeps the lowest on ties
+    return {best[k] for k in best}
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize(
+    ("pixel", "grid"), [(1.0, (10.0, 10.0)), (0.5, (7.0, 3.0)), (1.0, (2.5, 4.0))]
+)
+def test_cell_maxima_matches_brute_force(seed, pixel, grid):
+    rng = np.random.default_rng(seed)
+    score = rng.integers(0, 5, size=(37, 53)).astype(float)  # many ties on purpose
+    candidates = rng.random(score.shape) < 0.6
+    rows, cols = cell_maxima(score, candidates, pixel_size_mm=pixel, grid_mm=grid)
+    assert set(zip(rows.tolist(), cols.tolist(), strict=True)) == _cell_maxima_reference(
+        score, candidates, pixel, grid
+    )
+
+
+def test_cell_maxima_empty():
+    rows, cols = cell_maxima(
+        np.zeros((4, 4)), np.zeros((4, 4), bool), pixel_size_mm=1, grid_mm=(2, 2)
+    )
+    assert len(rows) == len(cols) == 0
+
+
+def _spacing_reference(xy, scores, d):
+    order = sorted(range(len(scores)), key=lambda i: (-scores[i], i))
+    kept = []
+    for i in order:
+        if all(np.hypot(*(xy[i] - xy[j])) >= d for j in kept):
+            kept.append(i)
+    return kept
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_spacing_filter_matches_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    xy = rng.integers(0, 60, size=(80, 2)).astype(float)
+    scores = rng.integers(0, 10, size=80).astype(float)
+    kept = spacing_filter(xy, scores, min_distance_mm=5.0)
+    assert kept.tolist() == _spacing_reference(xy, scores, 5.0)
+    # Every kept pair is at least the distance apart; every dropped point has a better,
+    # kept neighbour closer than it.
+    d = np.linalg.norm(xy[kept][:, None] - xy[kept][None], axis=-1)
+    assert (d[~np.eye(len(kept), dtype=bool)] >= 5.0).all()
+    for i in set(range(80)) - set(kept.tolist()):
+        near = [j for j in kept if np.linalg.norm(xy[i] - xy[j]) < 5.0]
+        assert any((scores[j], -j) > (scores[i], -i) for j in near)
+
+
+def _random_rotation(rng):
+    q = rng.normal(size=4)
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    ), np.array([x, y, z, w]) * (1 if w >= 0 else -1)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_quaternion_of_random_rotations(seed):
+    rotation, expected = _random_rotation(np.random.default_rng(seed))
+    np.testing.assert_allclose(quaternion_xyzw(rotation), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, np.pi / 2, np.pi, 3 * np.pi / 2])
+def test_quaternion_half_turns(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    rotation = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    q = quaternion_xyzw(rotation)
+    expected = np.array([np.sin(angle / 2), 0, 0, np.cos(angle / 2)])
+    expected = -expected if expected[3] < 0 else expected
+    assert q[3] >= 0
+    # At exactly half a turn w = 0 and q, -q are the same rotation.
+    assert np.allclose(q, expected, atol=1e-12) or (
+        abs(q[3]) < 1e-12 and np.allclose(q, -expected, atol=1e-12)
+    )
+
+
+def test_tcp_rotation_axes():
+    approach = np.array([0.0, 0.6, -0.8])
+    r = tcp_rotation(approach, np.array([1.0, 0, 0]))
+    np.testing.assert_allclose(r[:, 2], approach, atol=1e-12)
+    np.testing.assert_allclose(r[:, 0], [1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0)
