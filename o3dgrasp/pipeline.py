@@ -46,6 +46,21 @@ class ViewHeatmaps:
 
 
 @dataclass(frozen=True, slots=True)
+class CellPicks:
+    """The grid step of one view (paper 4.2), kept for recording and debugging.
+
+    ``rows``/``cols`` are the best candidate pixel of every non-empty grid cell; ``kept``
+    says which of them survived the spacing filter (the others were closer than g_w / 2
+    to a better one).
+    """
+
+    view: str
+    rows: np.ndarray
+    cols: np.ndarray
+    kept: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
 class GripperResult:
     """What one gripper gets on the part.
 
@@ -59,6 +74,7 @@ class GripperResult:
     selection_score: float
     heatmaps: tuple[ViewHeatmaps, ...]
     grasps: tuple[Grasp, ...]
+    cells: tuple[CellPicks, ...] = ()
     note: str = ""
 
 
@@ -147,13 +163,11 @@ def generate_grasps(
 
     results = []
     for gripper, footprint, maps in zip(grippers, footprints, fused, strict=True):
-        grasps = _grasps(kept, maps, settings)
+        cells = _cell_picks(maps, settings)
+        grasps = _grasps(kept, maps, cells, settings)
         score = _selection_score(maps, settings)
-        results.append(
-            GripperResult(
-                gripper, footprint, score, tuple(maps), grasps, _note(gripper, maps, grasps)
-            )
-        )
+        note = _note(gripper, maps, grasps)
+        results.append(GripperResult(gripper, footprint, score, tuple(maps), grasps, cells, note))
     t3 = time.perf_counter()
     timings["grasps"] = t3 - t2
     ranked = select_gripper(results)
@@ -215,18 +229,27 @@ def _fuse(maps: list[ViewHeatmaps], settings: Settings) -> list[ViewHeatmaps]:
     return out
 
 
-def _grasps(views: list[View], maps: list[ViewHeatmaps], settings: Settings) -> tuple[Grasp, ...]:
-    """Best pixel per grid cell, spacing filter per view, then all views ranked together."""
+def _cell_picks(maps: list[ViewHeatmaps], settings: Settings) -> tuple[CellPicks, ...]:
+    """Best pixel per grid cell, then the spacing filter, per view."""
     px = settings.pixel_size_mm
-    view_of, rows, cols = [], [], []
-    for i, m in enumerate(maps):
+    picks = []
+    for m in maps:
         r, c = cell_maxima(m.combined, m.candidates, pixel_size_mm=px, grid_mm=settings.grid_mm)
         xy = np.stack([(c + 0.5) * px, (r + 0.5) * px], axis=1)
         keep = spacing_filter(xy, m.combined[r, c], min_distance_mm=settings.grid_mm[0] / 2)
-        view_of.append(np.full(len(keep), i))
-        rows.append(r[keep])
-        cols.append(c[keep])
-    view_of, rows, cols = np.concatenate(view_of), np.concatenate(rows), np.concatenate(cols)
+        kept = np.zeros(len(r), bool)
+        kept[keep] = True
+        picks.append(CellPicks(m.view, r, c, kept))
+    return tuple(picks)
+
+
+def _grasps(
+    views: list[View], maps: list[ViewHeatmaps], cells: tuple[CellPicks, ...], settings: Settings
+) -> tuple[Grasp, ...]:
+    """The kept picks of all views, ranked together by score, as posed grasps."""
+    view_of = np.concatenate([np.full(np.count_nonzero(p.kept), i) for i, p in enumerate(cells)])
+    rows = np.concatenate([p.rows[p.kept] for p in cells])
+    cols = np.concatenate([p.cols[p.kept] for p in cells])
     scores = np.zeros(len(rows))
     poses = np.zeros((len(rows), 4, 4))
     for i, m in enumerate(maps):
