@@ -45,6 +45,17 @@ class Grasp:
         Normalised heatmaps H~_cog, H~_s at the grasp.
     roughness_mm : float
         The raw smoothness measure (RMS plane residual, or the paper's mean difference).
+    angle_deg : float
+        Rotation of the TCP x axis about the approach axis from the view's image x axis,
+        the gripper's best orientation at this pixel.
+    pad_overlaps : tuple of float
+        Per pad, the fraction of its area over material.
+    pads_on : tuple of bool
+        Per pad, whether it should be switched on (``pad_overlaps >= pad_min_overlap``).
+    holding_force_n, safety_factor : float
+        See :mod:`o3dgrasp.holding`.
+    holds : bool
+        ``safety_factor >= min_safety``.
     """
 
     rank: int
@@ -57,6 +68,12 @@ class Grasp:
     cog: float
     smoothness: float
     roughness_mm: float
+    angle_deg: float = 0.0
+    pad_overlaps: tuple[float, ...] = ()
+    pads_on: tuple[bool, ...] = ()
+    holding_force_n: float = float("nan")
+    safety_factor: float = float("nan")
+    holds: bool = True
 
     @property
     def position_mm(self) -> np.ndarray:
@@ -174,12 +191,44 @@ def quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:
     return np.where(q[..., 3:4] < 0, -q, q)
 
 
-def grasp_poses(view: View, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """T_o^g (n, 4, 4) mm for grasps at pixels (rows, cols) of *view*: T_o^p · T_p^g."""
+def grasp_poses(
+    view: View, rows: np.ndarray, cols: np.ndarray, angles_deg: np.ndarray
+) -> np.ndarray:
+    """T_o^g (n, 4, 4) mm for grasps at pixels (rows, cols) of *view*: T_o^p · T_p^g.
+
+    z = minus the face normal (into the part); x = the view's image x axis turned by
+    *angles_deg* towards image y, made orthogonal to z; translation = the surface point.
+    """
+    a = np.radians(np.asarray(angles_deg, dtype=np.float64))[:, None]
+    u, v = view.object_from_pixel[:3, 0], view.object_from_pixel[:3, 1]
     poses = np.zeros((len(rows), 4, 4))
     poses[:, 3, 3] = 1.0
     poses[:, :3, :3] = tcp_rotation(
-        -view.normals[rows, cols].astype(np.float64), view.object_from_pixel[:3, 0]
+        -view.normals[rows, cols].astype(np.float64), np.cos(a) * u + np.sin(a) * v
     )
     poses[:, :3, 3] = view.pixel_to_object(rows, cols)
     return poses
+
+
+def pad_overlaps_at(
+    mask: np.ndarray, pad_footprints: np.ndarray, rows: np.ndarray, cols: np.ndarray
+) -> np.ndarray:
+    """Pixels over material of each pad for anchors (rows, cols): (n, n_pads) int64.
+
+    A direct gather of the mask under each pad (only at the given anchors), the
+    reference the FFT overlap maps agree with.
+    """
+    k = pad_footprints.shape[1] // 2
+    h, w = mask.shape
+    # Zero padding by k on every side lets each offset index the mask without bounds checks.
+    padded = np.zeros((h + 2 * k, w + 2 * k), bool)
+    padded[k : k + h, k : k + w] = mask
+    out = np.zeros((len(rows), len(pad_footprints)), dtype=np.int64)
+    chunk = max(1, 2**21 // max(int(pad_footprints.sum()), 1))  # bound the (n, offsets) arrays
+    for p, fp in enumerate(pad_footprints):
+        di, dj = np.nonzero(fp)
+        for start in range(0, len(rows), chunk):
+            r = rows[start : start + chunk, None] + di[None]
+            c = cols[start : start + chunk, None] + dj[None]
+            out[start : start + chunk, p] = padded[r, c].sum(axis=1)
+    return out

@@ -21,7 +21,20 @@ from .errors import InvalidInputError, SourceError
 __all__ = ["Gripper", "Pad", "gripper_from_dict", "load_gripper"]
 
 KINDS = ("vacuum", "magnetic")
-_TOP_KEYS = {"name", "kind", "compliance", "pads", "mesh", "contact_tolerance", "mesh_units"}
+_TOP_KEYS = {
+    "name",
+    "kind",
+    "compliance",
+    "pads",
+    "mesh",
+    "contact_tolerance",
+    "mesh_units",
+    "switchable",
+    "pad_min_overlap",
+    "vacuum_kpa",
+    "holding_n_per_cm2",
+    "angle_step",
+}
 _PAD_KEYS = {
     "circle": {"shape", "diameter", "x", "y"},
     "rect": {"shape", "width", "height", "x", "y", "angle"},
@@ -87,9 +100,21 @@ class Gripper:
     pads : tuple of Pad
         Empty for a mesh gripper.
     contact_triangles_mm : (T, 3, 2) float64 or None
-        A mesh gripper's contact faces projected on the gripper's xy plane.
+        A mesh gripper's contact faces projected on the gripper's xy plane; it counts as
+        one pad.
     path : str
         The file it came from.
+    switchable : bool
+        Pads can be switched on individually: only pads with at least ``pad_min_overlap``
+        of their area on material are switched on, and only those count.
+    pad_min_overlap : float
+        Fraction of a pad over material needed to switch it on.
+    vacuum_kpa : float
+        Vacuum level (vacuum grippers) for the holding force.
+    holding_n_per_cm2 : float or None
+        Holding pressure of a magnetic gripper on the part's material.
+    angle_step_deg : float or None
+        The gripper's own angle step (None: the run's setting).
     """
 
     name: str
@@ -98,6 +123,15 @@ class Gripper:
     pads: tuple[Pad, ...] = ()
     contact_triangles_mm: np.ndarray | None = None
     path: str = "<memory>"
+    switchable: bool = False
+    pad_min_overlap: float = 0.9
+    vacuum_kpa: float = 60.0
+    holding_n_per_cm2: float | None = None
+    angle_step_deg: float | None = None
+
+    @property
+    def pad_count(self) -> int:
+        return 1 if self.contact_triangles_mm is not None else len(self.pads)
 
     @property
     def radius_mm(self) -> float:
@@ -107,23 +141,86 @@ class Gripper:
         return max(math.hypot(p.x_mm, p.y_mm) + p.radius_mm for p in self.pads)
 
     def kernel_half_size(self, pixel_size_mm: float) -> int:
-        """Half the footprint's edge in pixels: the footprint is (2k + 1) x (2k + 1)."""
+        """Half the footprint's edge in pixels: the footprint is (2k + 1) x (2k + 1).
+
+        The same at every angle: it covers the circle through the farthest contact point.
+        """
         return math.ceil(self.radius_mm / pixel_size_mm) + 1
 
-    def footprint(self, pixel_size_mm: float) -> np.ndarray:
-        """Rasterise the contact surface: b_g, (2k + 1, 2k + 1) bool, TCP at the centre pixel.
+    def pad_footprints(self, pixel_size_mm: float, angle_deg: float = 0.0) -> np.ndarray:
+        """Rasterise each pad, the gripper turned by *angle_deg* about its approach axis.
 
-        A pixel belongs to the footprint when its centre lies on a pad (half-open edges).
+        Returns
+        -------
+        (n_pads, 2k + 1, 2k + 1) bool
+            On the view's image grid (rows = image y), TCP at the centre pixel.  A pixel
+            belongs to a pad when its centre lies on it (half-open edges).
+
+        Notes
+        -----
+        The TCP's z axis points into the part, away from the viewer, so the gripper frame
+        seen from the viewer is mirrored: with the TCP x axis at *angle_deg* from the image
+        x axis, the gripper point (gx, gy) lies at the image offset
+        ``(gx cos a + gy sin a, gx sin a - gy cos a)``; this is the inverse of that map.
         """
         k = self.kernel_half_size(pixel_size_mm)
-        offsets = (np.arange(-k, k + 1) * pixel_size_mm) + _TIE_SHIFT * pixel_size_mm
-        x, y = np.meshgrid(offsets, offsets)  # rows are y, columns x
+        offsets = (np.arange(-k, k + 1) + _TIE_SHIFT) * pixel_size_mm
+        dx, dy = np.meshgrid(offsets, offsets)  # rows are image y, columns image x
+        c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
+        gx, gy = dx * c + dy * s, dx * s - dy * c
         if self.contact_triangles_mm is not None:
-            return _in_triangles(x, y, self.contact_triangles_mm)
-        inside = np.zeros(x.shape, bool)
-        for pad in self.pads:
-            inside |= pad.contains(x, y)
-        return inside
+            return _in_triangles(gx, gy, self.contact_triangles_mm)[None]
+        return np.stack([pad.contains(gx, gy) for pad in self.pads])
+
+    def footprint(self, pixel_size_mm: float, angle_deg: float = 0.0) -> np.ndarray:
+        """The whole contact surface b_g: (2k + 1, 2k + 1) bool (see :meth:`pad_footprints`)."""
+        return self.pad_footprints(pixel_size_mm, angle_deg).any(axis=0)
+
+    def symmetry_deg(self) -> float:
+        """The smallest rotation about the TCP that maps the footprint onto itself.
+
+        Detected from the rasterised shape: 0 for a circle (every angle is the same), 90 for
+        a square 2 x 2 array, 180 for a rectangle, 360 when there is none.
+        """
+        pixel = self.radius_mm / 48  # fine enough for any gripper, whatever the run's pixel
+        base = self.footprint(pixel)
+        edge = base & ~_eroded(base)
+        tolerance = 0.5 * max(int(edge.sum()), 1)
+
+        def symmetric(angle: float) -> bool:
+            return int(np.count_nonzero(self.footprint(pixel, angle) ^ base)) <= tolerance
+
+        if all(symmetric(a) for a in _CONTINUOUS_PROBES_DEG):
+            return 0.0
+        for order in _SYMMETRY_ORDERS:
+            if symmetric(360.0 / order):
+                return 360.0 / order
+        return 360.0
+
+    def angles_deg(
+        self, step_deg: float, *, symmetry_deg: float | None = None
+    ) -> tuple[float, ...]:
+        """The angles to evaluate: one symmetry period at *step_deg* (one angle for a circle)."""
+        period = self.symmetry_deg() if symmetry_deg is None else symmetry_deg
+        if period == 0:
+            return (0.0,)
+        count = max(1, math.ceil(period / step_deg - 1e-9))
+        return tuple(float(i * step_deg) for i in range(count))
+
+
+# Rotations a circle survives but no polygonal pad layout does; then the orders tried,
+# largest first, so the smallest symmetric rotation wins.
+_CONTINUOUS_PROBES_DEG = (360 / 7, 360 / 11, 13.0)
+_SYMMETRY_ORDERS = (12, 8, 6, 5, 4, 3, 2)
+
+
+def _eroded(mask: np.ndarray) -> np.ndarray:
+    out = mask.copy()
+    out[1:] &= mask[:-1]
+    out[:-1] &= mask[1:]
+    out[:, 1:] &= mask[:, :-1]
+    out[:, :-1] &= mask[:, 1:]
+    return out
 
 
 def _in_triangles(x: np.ndarray, y: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -179,6 +276,7 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
     if kind not in KINDS:
         raise InvalidInputError(f"{path}: `kind` must be one of {', '.join(KINDS)}; got {kind!r}")
     compliance = _number(path, "compliance", data.get("compliance", 1.0))
+    common = {"path": path, **_holding_keys(path, kind, data)}
     has_pads, has_mesh = "pads" in data, "mesh" in data
     if has_pads == has_mesh:
         raise InvalidInputError(
@@ -191,13 +289,15 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
         pads = data["pads"]
         if not isinstance(pads, list) or not pads or not all(isinstance(p, dict) for p in pads):
             raise InvalidInputError(f"{path}: `pads` must be a non-empty list of [[pads]] tables")
-        return Gripper(
+        gripper = Gripper(
             gname,
             kind,
             compliance,
             tuple(_pad(path, i, p) for i, p in enumerate(pads, 1)),
-            path=path,
+            **common,
         )
+        _check_disjoint(gripper)
+        return gripper
     tolerance = _number(path, "contact_tolerance", data.get("contact_tolerance", 0.5))
     mesh_path = data["mesh"]
     if not isinstance(mesh_path, str):
@@ -205,7 +305,55 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
     units = data.get("mesh_units", "mm")
     full = Path(path).parent / mesh_path if path != "<memory>" else Path(mesh_path)
     tris = _contact_triangles(full, tolerance, units)
-    return Gripper(gname, kind, compliance, contact_triangles_mm=tris, path=path)
+    return Gripper(gname, kind, compliance, contact_triangles_mm=tris, **common)
+
+
+def _holding_keys(path: str, kind: str, data: dict) -> dict:
+    """The keys of orientation, pad switching and holding force, checked."""
+    out: dict = {}
+    switchable = data.get("switchable", False)
+    if not isinstance(switchable, bool):
+        raise InvalidInputError(f"{path}: `switchable` must be true or false, got {switchable!r}")
+    out["switchable"] = switchable
+    fraction = _number(path, "pad_min_overlap", data.get("pad_min_overlap", 0.9))
+    if fraction > 1:
+        raise InvalidInputError(f"{path}: `pad_min_overlap` must be in (0, 1], got {fraction!r}")
+    out["pad_min_overlap"] = fraction
+    if "angle_step" in data:
+        step = _number(path, "angle_step", data["angle_step"])
+        if step > 360:
+            raise InvalidInputError(
+                f"{path}: `angle_step` must be in (0, 360] degrees, got {step!r}"
+            )
+        out["angle_step_deg"] = step
+    if kind == "vacuum":
+        if "holding_n_per_cm2" in data:
+            raise InvalidInputError(
+                f"{path}: `holding_n_per_cm2` is for magnetic grippers; a vacuum gripper sets `vacuum_kpa`"
+            )
+        out["vacuum_kpa"] = _number(path, "vacuum_kpa", data.get("vacuum_kpa", 60.0))
+    else:
+        if "vacuum_kpa" in data:
+            raise InvalidInputError(
+                f"{path}: `vacuum_kpa` is for vacuum grippers; a magnetic gripper sets `holding_n_per_cm2`"
+            )
+        if "holding_n_per_cm2" not in data:
+            raise InvalidInputError(
+                f"{path}: a magnetic gripper needs `holding_n_per_cm2` (its rated holding pressure on the part's material)"
+            )
+        out["holding_n_per_cm2"] = _number(path, "holding_n_per_cm2", data["holding_n_per_cm2"])
+    return out
+
+
+def _check_disjoint(gripper: Gripper) -> None:
+    """Pads must not overlap: the per-pad areas and the holding force add them up."""
+    if len(gripper.pads) < 2:
+        return
+    masks = gripper.pad_footprints(gripper.radius_mm / 100)
+    shared = masks.sum(axis=0) > 1
+    if shared.any():
+        i, j = np.flatnonzero(masks[:, shared].any(axis=1))[:2]
+        raise InvalidInputError(f"{gripper.path}: pads #{i + 1} and #{j + 1} overlap")
 
 
 def _pad(source: str, index: int, table: dict) -> Pad:

@@ -49,6 +49,9 @@ _GRASP_SCALARS = (
     "cog",
     "smoothness",
     "roughness_mm",
+    "angle_deg",
+    "holding_force_n",
+    "safety_factor",
 )
 
 
@@ -69,7 +72,8 @@ def result_to_dict(result: GraspResult) -> dict:
     lo, hi = part.bbox_mm
     settings = result.settings
 
-    def grasp_list(grasps) -> list[dict]:
+    def grasp_list(r) -> list[dict]:
+        grasps = r.grasps
         if not grasps:
             return []
         poses = np.array([g.object_from_tcp for g in grasps])
@@ -83,6 +87,9 @@ def result_to_dict(result: GraspResult) -> dict:
             **{key: np.array([getattr(g, key) for g in grasps]) for key in _GRASP_SCALARS},
         }
         columns = {key: _rounded(value) for key, value in columns.items()}
+        pad_overlaps = _rounded(np.array([g.pad_overlaps for g in grasps]))
+        weight = _clean(result.part_weight_n)
+        symmetry = _clean(r.symmetry_deg)
         return [
             {
                 "rank": g.rank,
@@ -90,6 +97,13 @@ def result_to_dict(result: GraspResult) -> dict:
                 "view": g.view,
                 "pixel": list(g.pixel),
                 **{key: columns[key][i] for key in columns if key != "score"},
+                "symmetry_deg": symmetry,
+                "pads": [
+                    {"overlap": o, "on": on}
+                    for o, on in zip(pad_overlaps[i], g.pads_on, strict=True)
+                ],
+                "part_weight_n": weight,
+                "holds": g.holds,
             }
             for i, g in enumerate(grasps)
         ]
@@ -104,6 +118,8 @@ def result_to_dict(result: GraspResult) -> dict:
             "bbox_max": hi * scale,
             "closed": part.closed,
             "triangles": len(part.triangles),
+            "mass_kg": result.part_mass_kg,
+            "weight_n": result.part_weight_n,
         },
         "settings": {
             "length_unit": "mm",
@@ -115,6 +131,11 @@ def result_to_dict(result: GraspResult) -> dict:
             "cog": settings.cog,
             "smoothness": settings.smoothness,
             "max_grasps": settings.max_grasps,
+            "angle_step_deg": settings.angle_step_deg,
+            "density_g_cm3": settings.density_g_cm3,
+            "mass_kg": settings.mass_kg,
+            "accel_m_s2": settings.accel_m_s2,
+            "min_safety": settings.min_safety,
         },
         "views": [
             {
@@ -134,6 +155,9 @@ def result_to_dict(result: GraspResult) -> dict:
                 "kind": r.gripper.kind,
                 "path": r.gripper.path,
                 "selection_score": r.selection_score,
+                "symmetry_deg": r.symmetry_deg,
+                "angles_deg": list(r.angles_deg),
+                "switchable": r.gripper.switchable,
                 **({"note": r.note} if r.note else {}),
                 "grasps": [],  # filled below, already JSON-ready
             }
@@ -142,7 +166,7 @@ def result_to_dict(result: GraspResult) -> dict:
     }
     doc = _clean(doc)
     for entry, r in zip(doc["grippers"], result.grippers, strict=True):
-        entry["grasps"] = grasp_list(r.grasps)
+        entry["grasps"] = grasp_list(r)
     return doc
 
 
@@ -172,6 +196,36 @@ def write_atomic(path: str | os.PathLike[str], data: bytes) -> None:
         raise
 
 
+def dumps(document: dict) -> str:
+    """JSON text: indented, except that each entry of a ``grasps`` list sits on one line.
+
+    One grasp per line keeps files of thousands of grasps readable and diffable, and lets
+    the C encoder do the bulk of the work (Python's indenting encoder is ~10x slower).
+    """
+    lists: list[list] = []
+
+    def mark(value):
+        if isinstance(value, dict):
+            return {
+                k: (_placeholder(lists, v) if k == "grasps" else mark(v)) for k, v in value.items()
+            }
+        if isinstance(value, list):
+            return [mark(v) for v in value]
+        return value
+
+    text = json.dumps(mark(document), indent=1)
+    for i, grasps in enumerate(lists):
+        lines = ",\n".join(json.dumps(g) for g in grasps)
+        # json.dumps writes the placeholder's NUL as \u0000, which real text never contains
+        text = text.replace(f'"\\u0000grasps{i}"', f"[\n{lines}\n]" if grasps else "[]", 1)
+    return text + "\n"
+
+
+def _placeholder(lists: list[list], grasps: list) -> str:
+    lists.append(grasps)
+    return f"\u0000grasps{len(lists) - 1}"
+
+
 def write_json(path: str | os.PathLike[str], document: dict) -> None:
-    """Write a JSON document atomically (sorted as given, indented, final newline)."""
-    write_atomic(path, (json.dumps(document, indent=1) + "\n").encode("utf-8"))
+    """Write a JSON document (see :func:`dumps`) atomically."""
+    write_atomic(path, dumps(document).encode("utf-8"))

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from .grasps import Grasp, cell_maxima, grasp_poses, spacing_filter
+from .grasps import Grasp, cell_maxima, grasp_poses, pad_overlaps_at, spacing_filter
 from .gripper import Gripper
+from .holding import GRAVITY_M_S2, holding_force_n, part_mass_kg, safety_factor
 from .part import Part
 from .projection import View, project_part
 from .settings import Settings
@@ -21,18 +22,28 @@ from .settings import Settings
 __all__ = ["GraspResult", "GripperResult", "ViewHeatmaps", "generate_grasps", "select_gripper"]
 
 
+DEFAULT_ANGLE_STEP_DEG = 15.0
+
+
 @dataclass(frozen=True, slots=True)
 class ViewHeatmaps:
-    """One gripper's heatmaps on one view's grid, all (H, W).
+    """One gripper's heatmaps on one view's grid, all (H, W), at each pixel's best angle.
 
-    ``overlap`` is H_o (pixel counts), ``overlap_gripper``/``overlap_workpiece`` the
-    fractions H_og/H_ow, ``cog`` H_cog (mm), ``roughness_mm`` the raw smoothness measure,
-    ``smoothness`` H_s in [0, 1]; ``normalised`` holds H~_og, H~_ow, H~_cog, H~_s (each
-    divided by its maximum over the candidates of all kept views) and ``combined`` H_c.
-    ``candidates`` are the pixels that may become grasps: anchor on the part, no collision.
+    The footprint is evaluated at every angle of one symmetry period; each pixel keeps the
+    angle with the highest combined score among those without collision
+    (``angle_deg``/``angle_index``) and every map holds its value at that angle.
+
+    ``overlap`` is H_o (pixel counts; switched-on pads only for a switchable gripper),
+    ``overlap_gripper``/``overlap_workpiece`` the fractions H_og/H_ow, ``cog`` H_cog
+    (mm), ``roughness_mm`` the raw smoothness measure, ``smoothness`` H_s in [0, 1];
+    ``normalised`` holds H~_og, H~_ow, H~_cog, H~_s (each divided by its maximum over the
+    candidates of all kept views and angles) and ``combined`` H_c.  ``candidates`` are the
+    pixels that may become grasps: anchor on the part and, at some angle, no collision.
     """
 
     view: str
+    angle_deg: np.ndarray
+    angle_index: np.ndarray
     overlap: np.ndarray
     overlap_gripper: np.ndarray
     overlap_workpiece: np.ndarray
@@ -41,8 +52,8 @@ class ViewHeatmaps:
     smoothness: np.ndarray
     collision: np.ndarray
     candidates: np.ndarray
-    normalised: dict[str, np.ndarray] = field(default_factory=dict)
-    combined: np.ndarray | None = None
+    normalised: dict[str, np.ndarray]
+    combined: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,9 +75,10 @@ class CellPicks:
 class GripperResult:
     """What one gripper gets on the part.
 
-    ``selection_score`` is the paper's 4.1 score: max over candidates of
-    w_og·H_og + w_ow·H_ow on the un-normalised fractions.  ``note`` explains an empty
-    or poor result (e.g. the gripper fits nowhere).
+    ``selection_score`` is the paper's 4.1 score: max over candidates (and angles) of
+    w_og·H_og + w_ow·H_ow on the un-normalised fractions.  ``footprint`` is b_g at angle
+    0; ``angles_deg`` the angles evaluated, ``symmetry_deg`` the footprint's rotational
+    symmetry (0: any angle).  ``note`` explains an empty or poor result.
     """
 
     gripper: Gripper
@@ -74,7 +86,9 @@ class GripperResult:
     selection_score: float
     heatmaps: tuple[ViewHeatmaps, ...]
     grasps: tuple[Grasp, ...]
-    cells: tuple[CellPicks, ...] = ()
+    cells: tuple[CellPicks, ...]
+    angles_deg: tuple[float, ...]
+    symmetry_deg: float
     note: str = ""
 
 
@@ -87,6 +101,8 @@ class GraspResult:
     views: tuple[View, ...]
     grippers: tuple[GripperResult, ...]
     timings_s: dict[str, float]
+    part_mass_kg: float
+    part_weight_n: float
 
     @property
     def selected(self) -> GripperResult:
@@ -131,6 +147,8 @@ def generate_grasps(
     grippers = [grippers] if isinstance(grippers, Gripper) else list(grippers)
     if not grippers:
         raise ValueError("generate_grasps needs at least one gripper")
+    mass = part_mass_kg(part, density_g_cm3=settings.density_g_cm3, mass_kg=settings.mass_kg)
+    weight = mass * GRAVITY_M_S2
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if views is None:
@@ -148,30 +166,49 @@ def generate_grasps(
 
     px = settings.pixel_size_mm
     kept = [v for v in views if v.kept]
-    footprints = [g.footprint(px) for g in grippers]
-    largest = max(f.shape[0] for f in footprints)
+    # The part's spectra are computed once per view, large enough for every gripper at
+    # every angle, and reused: each footprint then costs one kernel transform, one
+    # product and one inverse transform per map.
+    largest = 2 * max(g.kernel_half_size(px) for g in grippers) + 1
     spectra = [
         hm.part_spectra(v.mask, v.height_mm, max_kernel_shape=(largest, largest)) for v in kept
     ]
-    raw = [
-        [_raw_heatmaps(hm, part, v, s, g, fp, settings) for v, s in zip(kept, spectra, strict=True)]
-        for g, fp in zip(grippers, footprints, strict=True)
+    plans = [_AnglePlan.of(g, settings) for g in grippers]
+    fused = [
+        _fuse(
+            hm,
+            part,
+            kept,
+            [_angle_stack(hm, v, s, g, plan, settings) for v, s in zip(kept, spectra, strict=True)],
+            g,
+            plan,
+            settings,
+        )
+        for g, plan in zip(grippers, plans, strict=True)
     ]
-    fused = [_fuse(maps, settings) for maps in raw]
     t2 = time.perf_counter()
     timings["heatmaps"] = t2 - t1
 
     results = []
-    for gripper, footprint, maps in zip(grippers, footprints, fused, strict=True):
+    for gripper, plan, (maps, score) in zip(grippers, plans, fused, strict=True):
         cells = _cell_picks(maps, settings)
-        grasps = _grasps(kept, maps, cells, settings)
-        score = _selection_score(maps, settings)
-        note = _note(gripper, maps, grasps)
-        results.append(GripperResult(gripper, footprint, score, tuple(maps), grasps, cells, note))
+        grasps = _grasps(kept, maps, cells, gripper, plan, settings, weight)
+        results.append(
+            GripperResult(
+                gripper=gripper,
+                footprint=plan.pad_footprints[0].any(axis=0),
+                selection_score=score,
+                heatmaps=tuple(maps),
+                grasps=grasps,
+                cells=cells,
+                angles_deg=plan.angles_deg,
+                symmetry_deg=plan.symmetry_deg,
+                note=_note(gripper, maps, grasps),
+            )
+        )
     t3 = time.perf_counter()
     timings["grasps"] = t3 - t2
-    ranked = select_gripper(results)
-    return GraspResult(part, settings, views, ranked, timings)
+    return GraspResult(part, settings, views, select_gripper(results), timings, mass, weight)
 
 
 def select_gripper(results: Sequence[GripperResult]) -> tuple[GripperResult, ...]:
@@ -180,53 +217,166 @@ def select_gripper(results: Sequence[GripperResult]) -> tuple[GripperResult, ...
     return tuple(results[i] for i in order)
 
 
-def _raw_heatmaps(hm, part, view, spectra, gripper, footprint, settings) -> ViewHeatmaps:
+@dataclass(frozen=True, slots=True)
+class _AnglePlan:
+    """The angles one gripper is evaluated at, and its pads rasterised at each."""
+
+    angles_deg: tuple[float, ...]
+    symmetry_deg: float
+    pad_footprints: np.ndarray  # (A, P, k, k) bool
+
+    @classmethod
+    def of(cls, gripper: Gripper, settings: Settings) -> _AnglePlan:
+        step = settings.angle_step_deg or gripper.angle_step_deg or DEFAULT_ANGLE_STEP_DEG
+        symmetry = gripper.symmetry_deg()
+        angles = gripper.angles_deg(step, symmetry_deg=symmetry)
+        pads = np.stack([gripper.pad_footprints(settings.pixel_size_mm, a) for a in angles])
+        return cls(angles, symmetry, pads)
+
+    @property
+    def footprints(self) -> np.ndarray:
+        return self.pad_footprints.any(axis=1)
+
+
+def _angle_stack(
+    hm, view: View, spectra, gripper: Gripper, plan: _AnglePlan, settings: Settings
+) -> dict:
+    """Raw per-angle maps of one gripper on one view: each (A, H, W)."""
     px = settings.pixel_size_mm
-    overlap = hm.overlap_counts(spectra, footprint)
-    if settings.smoothness == "paper":
-        roughness = hm.paper_roughness(view.mask, view.height_mm, footprint)
-    else:
-        roughness = hm.plane_residual_rms(spectra, footprint, pixel_size_mm=px)
-    if settings.cog == "projection":
-        cog_xy = hm.pixel_centroid_xy_mm(view.mask, pixel_size_mm=px)
-    else:
-        cog_xy = view.object_to_pixel_xy(part.center_of_gravity_mm)
-    collision = hm.collision_mask(
-        view.mask, view.height_mm, footprint, compliance_mm=gripper.compliance_mm
-    )
-    return ViewHeatmaps(
-        view=view.name,
-        overlap=overlap,
-        overlap_gripper=overlap / np.count_nonzero(footprint),
-        overlap_workpiece=overlap / max(view.valid_pixels, 1),
-        cog=hm.cog_heatmap(view.mask, cog_xy, pixel_size_mm=px),
-        roughness_mm=roughness,
-        smoothness=hm.smoothness_score(roughness, compliance_mm=gripper.compliance_mm),
-        collision=collision,
-        candidates=view.mask & ~collision,
-    )
+    heights = view.height_mm[view.mask]
+    height_range = float(np.ptp(heights)) if heights.size else 0.0
+    overlap, roughness, collision = [], [], []
+    for pads, footprint in zip(plan.pad_footprints, plan.footprints, strict=True):
+        if gripper.switchable:
+            # Per-pad counts; only pads with enough of their area on material are on.
+            counts = np.rint(
+                hm.correlate_spectrum(spectra.mask_f, pads.astype(np.float64), spectra)
+            )
+            on = counts >= gripper.pad_min_overlap * pads.sum(axis=(1, 2))[:, None, None] - 1e-9
+            overlap.append((counts * on).sum(axis=0))
+        else:
+            overlap.append(hm.overlap_counts(spectra, footprint))
+        if height_range <= 1e-9:  # a flat view: every fit is exact, nothing can collide
+            rough = (
+                np.where(overlap[-1] > 0, 0.0, np.nan) if settings.smoothness == "plane" else None
+            )
+        else:
+            rough = None
+        if rough is None and settings.smoothness == "paper":
+            rough = hm.paper_roughness(view.mask, view.height_mm, footprint)
+        elif rough is None:
+            rough = hm.plane_residual_rms(spectra, footprint, pixel_size_mm=px)
+        roughness.append(rough.astype(np.float32))
+        if height_range <= gripper.compliance_mm:
+            collision.append(np.zeros(view.shape, bool))
+        else:
+            collision.append(
+                hm.collision_mask(
+                    view.mask, view.height_mm, footprint, compliance_mm=gripper.compliance_mm
+                )
+            )
+    return {
+        "overlap": np.stack(overlap).astype(np.float32),
+        "roughness": np.stack(roughness),
+        "collision": np.stack(collision),
+    }
 
 
 _NORMALISED = {"og": "overlap_gripper", "ow": "overlap_workpiece", "cog": "cog", "s": "smoothness"}
 
 
-def _fuse(maps: list[ViewHeatmaps], settings: Settings) -> list[ViewHeatmaps]:
-    """Normalise each heatmap by its maximum over all candidates (eq. 4) and combine."""
-    weights = settings.weights.as_dict()
-    maxima = {}
-    for key, attr in _NORMALISED.items():
-        values = [getattr(m, attr)[m.candidates] for m in maps if m.candidates.any()]
-        peak = max((float(np.nanmax(v)) for v in values), default=0.0)
-        maxima[key] = peak if peak > 0 else 0.0
-    out = []
-    for m in maps:
-        normalised = {}
-        for key, attr in _NORMALISED.items():
-            arr = np.nan_to_num(getattr(m, attr), nan=0.0)
-            normalised[key] = arr / maxima[key] if maxima[key] > 0 else np.zeros_like(arr)
-        combined = sum(weights[k] * normalised[k] for k in _NORMALISED)
-        out.append(replace(m, normalised=normalised, combined=combined))
-    return out
+def _fuse(
+    hm,
+    part: Part,
+    views: list[View],
+    stacks: list[dict],
+    gripper: Gripper,
+    plan: _AnglePlan,
+    settings: Settings,
+) -> tuple[list[ViewHeatmaps], float]:
+    """Normalise each heatmap by its maximum over all candidates of all views and angles
+    (eq. 4), combine them, and keep each pixel's best angle.
+
+    Returns the per-view maps and the gripper's selection score (paper 4.1).
+    """
+    px = settings.pixel_size_mm
+    w = settings.weights
+    gripper_px = plan.footprints.sum(axis=(1, 2)).astype(np.float64)[:, None, None]
+    raw = []
+    for view, st in zip(views, stacks, strict=True):
+        if settings.cog == "projection":
+            cog_xy = hm.pixel_centroid_xy_mm(view.mask, pixel_size_mm=px)
+        else:
+            cog_xy = view.object_to_pixel_xy(part.center_of_gravity_mm)
+        overlap = st["overlap"].astype(np.float64)
+        raw.append(
+            {
+                "overlap": overlap,
+                "overlap_gripper": overlap / gripper_px,
+                "overlap_workpiece": overlap / max(view.valid_pixels, 1),
+                "cog": hm.cog_heatmap(view.mask, cog_xy, pixel_size_mm=px)[None],
+                "roughness_mm": st["roughness"],
+                "smoothness": hm.smoothness_score(
+                    st["roughness"], compliance_mm=gripper.compliance_mm
+                ),
+                "collision": st["collision"],
+                "candidates": view.mask[None] & ~st["collision"],
+            }
+        )
+    maxima, selection = {}, 0.0
+    for key, name in _NORMALISED.items():
+        peaks = [
+            np.nanmax(np.broadcast_to(r[name], r["candidates"].shape)[r["candidates"]])
+            for r in raw
+            if r["candidates"].any()
+        ]
+        maxima[key] = max(peaks, default=0.0)
+    for r in raw:
+        if r["candidates"].any():
+            paper = w.og * r["overlap_gripper"] + w.ow * r["overlap_workpiece"]
+            selection = max(selection, float(paper[r["candidates"]].max()))
+    maps = []
+    for view, r in zip(views, raw, strict=True):
+        normalised = {
+            key: (
+                np.nan_to_num(r[name], nan=0.0) / maxima[key]
+                if maxima[key] > 0
+                else np.zeros_like(r[name], dtype=np.float64)
+            )
+            for key, name in _NORMALISED.items()
+        }
+        combined = sum(getattr(w, key) * normalised[key] for key in _NORMALISED)
+        combined = np.broadcast_to(combined, r["candidates"].shape)
+        best = np.argmax(
+            np.where(r["candidates"], combined, -np.inf), axis=0
+        )  # first angle on ties
+        candidates = r["candidates"].any(axis=0)
+        best[~candidates] = 0
+
+        def at_best(a, best=best, shape=r["candidates"].shape):
+            # float32 halves what a result keeps (counts stay exact below 2**24)
+            return np.take_along_axis(np.broadcast_to(a, shape), best[None], axis=0)[0].astype(
+                np.float32
+            )
+
+        maps.append(
+            ViewHeatmaps(
+                view=view.name,
+                angle_deg=np.asarray(plan.angles_deg, np.float32)[best],
+                angle_index=best.astype(np.int16),
+                overlap=at_best(r["overlap"]),
+                overlap_gripper=at_best(r["overlap_gripper"]),
+                overlap_workpiece=at_best(r["overlap_workpiece"]),
+                cog=r["cog"][0].astype(np.float32),
+                roughness_mm=at_best(r["roughness_mm"]),
+                smoothness=at_best(r["smoothness"]),
+                collision=np.take_along_axis(r["collision"], best[None], axis=0)[0],
+                candidates=candidates,
+                normalised={key: at_best(value) for key, value in normalised.items()},
+                combined=at_best(combined),
+            )
+        )
+    return maps, selection
 
 
 def _cell_picks(maps: list[ViewHeatmaps], settings: Settings) -> tuple[CellPicks, ...]:
@@ -244,19 +394,42 @@ def _cell_picks(maps: list[ViewHeatmaps], settings: Settings) -> tuple[CellPicks
 
 
 def _grasps(
-    views: list[View], maps: list[ViewHeatmaps], cells: tuple[CellPicks, ...], settings: Settings
+    views: list[View],
+    maps: list[ViewHeatmaps],
+    cells: tuple[CellPicks, ...],
+    gripper: Gripper,
+    plan: _AnglePlan,
+    settings: Settings,
+    weight_n: float,
 ) -> tuple[Grasp, ...]:
-    """The kept picks of all views, ranked together by score, as posed grasps."""
+    """The kept picks of all views as posed grasps with their pads and holding force,
+    ranked: the ones that hold first, then by score."""
+    px = settings.pixel_size_mm
     view_of = np.concatenate([np.full(np.count_nonzero(p.kept), i) for i, p in enumerate(cells)])
     rows = np.concatenate([p.rows[p.kept] for p in cells])
     cols = np.concatenate([p.cols[p.kept] for p in cells])
-    scores = np.zeros(len(rows))
+    n_pads = plan.pad_footprints.shape[1]
+    scores, angle_index = np.zeros(len(rows)), np.zeros(len(rows), np.int64)
     poses = np.zeros((len(rows), 4, 4))
+    pad_px = np.zeros((len(rows), n_pads), np.int64)
+    pad_area = plan.pad_footprints.sum(axis=(2, 3))  # (A, P) pixels per pad at each angle
+    footprint_px = plan.footprints.sum(axis=(1, 2))
     for i, m in enumerate(maps):
-        sel = view_of == i
-        scores[sel] = m.combined[rows[sel], cols[sel]]
-        poses[sel] = grasp_poses(views[i], rows[sel], cols[sel])
-    order = np.lexsort((cols, rows, view_of, -scores))[: settings.max_grasps]
+        sel = np.flatnonzero(view_of == i)
+        r, c = rows[sel], cols[sel]
+        scores[sel] = m.combined[r, c]
+        angle_index[sel] = m.angle_index[r, c]
+        poses[sel] = grasp_poses(views[i], r, c, np.asarray(plan.angles_deg)[angle_index[sel]])
+        for a in np.unique(angle_index[sel]):
+            at = sel[angle_index[sel] == a]
+            pad_px[at] = pad_overlaps_at(views[i].mask, plan.pad_footprints[a], rows[at], cols[at])
+    fraction = pad_px / np.maximum(pad_area[angle_index], 1)
+    on = fraction >= gripper.pad_min_overlap - 1e-9
+    working = on if gripper.switchable else np.ones_like(on)
+    force = holding_force_n(gripper, (pad_px * working).sum(axis=1) * px * px)
+    safety = safety_factor(force, weight_n, accel_m_s2=settings.accel_m_s2)
+    holds = safety >= settings.min_safety
+    order = np.lexsort((cols, rows, view_of, -scores, ~holds))[: settings.max_grasps]
     grasps = []
     for rank, k in enumerate(order.tolist(), start=1):
         m, r, c = maps[view_of[k]], int(rows[k]), int(cols[k])
@@ -267,24 +440,21 @@ def _grasps(
                 view=m.view,
                 pixel=(r, c),
                 object_from_tcp=poses[k],
-                overlap_gripper=float(m.overlap_gripper[r, c]),
-                overlap_workpiece=float(m.overlap_workpiece[r, c]),
+                # from the exact counts, not the float32 maps
+                overlap_gripper=float(m.overlap[r, c]) / int(footprint_px[angle_index[k]]),
+                overlap_workpiece=float(m.overlap[r, c]) / views[view_of[k]].valid_pixels,
                 cog=float(m.normalised["cog"][r, c]),
                 smoothness=float(m.normalised["s"][r, c]),
                 roughness_mm=float(m.roughness_mm[r, c]),
+                angle_deg=float(plan.angles_deg[angle_index[k]]),
+                pad_overlaps=tuple(fraction[k].tolist()),
+                pads_on=tuple(on[k].tolist()),
+                holding_force_n=float(force[k]),
+                safety_factor=float(safety[k]),
+                holds=bool(holds[k]),
             )
         )
     return tuple(grasps)
-
-
-def _selection_score(maps: list[ViewHeatmaps], settings: Settings) -> float:
-    w = settings.weights
-    best = 0.0
-    for m in maps:
-        if m.candidates.any():
-            s = w.og * m.overlap_gripper[m.candidates] + w.ow * m.overlap_workpiece[m.candidates]
-            best = max(best, float(s.max()))
-    return best
 
 
 def _note(gripper: Gripper, maps: list[ViewHeatmaps], grasps: tuple[Grasp, ...]) -> str:
@@ -292,7 +462,12 @@ def _note(gripper: Gripper, maps: list[ViewHeatmaps], grasps: tuple[Grasp, ...])
         return "no view of the part was kept"
     if not grasps:
         return f"{gripper.name} fits nowhere on this part: every anchor on the part collides"
+    notes = []
     best = max(float(m.overlap_gripper[m.candidates].max()) for m in maps if m.candidates.any())
     if best < 1.0:
-        return f"{gripper.name} never fits fully: at best {best:.0%} of its contact area is on the part"
-    return ""
+        notes.append(
+            f"{gripper.name} never fits fully: at best {best:.0%} of its contact area is on the part"
+        )
+    if not any(g.holds for g in grasps):
+        notes.append("no grasp reaches the required safety factor")
+    return "; ".join(notes)

@@ -118,6 +118,18 @@ class Settings:
         height difference to the anchor pixel.
     max_grasps : int or None
         Keep at most this many grasps per gripper (None: all).
+    angle_step_deg : float or None
+        Step between the gripper orientations tried about the approach axis; None uses
+        each gripper's own ``angle_step`` or else 15 degrees.
+    density_g_cm3 : float
+        Density of the part's material for its mass (default steel, 7.85).
+    mass_kg : float or None
+        The part's mass, overriding volume x density (needed for open meshes).
+    accel_m_s2 : float
+        Robot acceleration added to gravity in the safety factor.
+    min_safety : float
+        Grasps whose safety factor is below this are flagged ``holds = False`` and ranked
+        after the ones that hold.
     """
 
     pixel_size_mm: float = 1.0
@@ -128,6 +140,11 @@ class Settings:
     cog: str = "mass"
     smoothness: str = "plane"
     max_grasps: int | None = None
+    angle_step_deg: float | None = None
+    density_g_cm3: float = 7.85
+    mass_kg: float | None = None
+    accel_m_s2: float = 0.0
+    min_safety: float = 2.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pixel_size_mm", _positive("pixel_size_mm", self.pixel_size_mm))

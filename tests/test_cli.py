@@ -136,6 +136,15 @@ def test_bad_settings_are_one_line_exit_2(tmp_path, capsys, option, words):
     assert words in err
 
 
+def test_open_mesh_without_mass_is_an_actionable_error(tmp_path, capsys):
+    v, t = shapes.box((50, 50, 2), center=(25, 25, 1))
+    keep = v[t][:, :, 2].min(axis=1) < 2.0  # drop the top face: an open shell
+    part = write_mesh(tmp_path / "open.ply", v, t[keep])
+    err = _run_error(capsys, ["grasp", part, "-g", SMALL], tmp_path)
+    assert "open.ply: the mesh is not closed" in err and "--mass KG" in err
+    assert main(["-q", "grasp", part, "-g", SMALL, "--mass", "0.04"]) == 0
+
+
 def test_unwritable_output_fails_before_any_work(tmp_path, capsys):
     code = main(["grasp", PLATE, "-g", SMALL, "--out", str(tmp_path / "no" / "such" / "dir.json")])
     assert code == 2 and "does not exist" in capsys.readouterr().err

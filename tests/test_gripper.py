@@ -41,10 +41,16 @@ def test_rectangle_footprint_is_area_exact(pixel):
     assert (np.ptp(cols) + 1) * pixel == 40 and (np.ptp(rows) + 1) * pixel == 20  # x along columns
 
 
-def test_offset_pad_moves_the_footprint_away_from_the_tcp():
+@pytest.mark.parametrize("angle", [0.0, 30.0, 90.0, 217.0])
+def test_offset_pad_lands_where_the_tcp_frame_puts_it(angle):
+    # Seen from the viewer the TCP frame is mirrored (z points away): gripper x is the image
+    # direction at `angle`, gripper y the image direction at `angle - 90`.
     g = Gripper("o", "vacuum", 1.0, (Pad("circle", 12.0, -5.0, diameter_mm=8.0),))
-    cx, cy = _centroid_mm(g.footprint(0.5), 0.5)
-    assert cx == pytest.approx(12.0, abs=0.25) and cy == pytest.approx(-5.0, abs=0.25)
+    cx, cy = _centroid_mm(g.footprint(0.25, angle), 0.25)
+    a = np.radians(angle)
+    x_axis, y_axis = np.array([np.cos(a), np.sin(a)]), np.array([np.sin(a), -np.cos(a)])
+    expected = 12.0 * x_axis - 5.0 * y_axis
+    assert cx == pytest.approx(expected[0], abs=0.15) and cy == pytest.approx(expected[1], abs=0.15)
 
 
 def test_rotated_rectangle_pad():

@@ -47,8 +47,9 @@ def test_plate_with_holes_grasps_lie_on_the_faces_with_exact_overlap(holed_plate
     # Pixel error of a 20 mm disc: at most about perimeter x half a pixel / area.
     assert errors.max() < 0.6 * pixel / 10.0, errors.max()
     assert errors.mean() < 0.1 * pixel / 10.0, errors.mean()
-    scores = [g.score for g in grasps]
-    assert scores == sorted(scores, reverse=True)
+    # Ranked: the grasps that hold first, then by score.
+    keys = [(not g.holds, -g.score) for g in grasps]
+    assert keys == sorted(keys)
     assert [g.rank for g in grasps] == list(range(1, len(grasps) + 1))
 
 

@@ -2,9 +2,10 @@
 
 Each configuration runs in a fresh subprocess (so its peak RSS is its own), repeats the
 work ``--runs`` times and reports the median.  The whole-process figure times the real
-``o3dgrasp grasp`` command, start-up and imports included.
+``o3dgrasp grasp`` command, start-up and imports included.  Open3D's ray casting and
+scipy.fft use every core (``os.cpu_count()``, printed with the table).
 
-    python tools/bench.py                    # print the table
+    python tools/bench.py                    # print the tables
     python tools/bench.py --write            # also update docs/performance.md
 """
 
@@ -23,28 +24,77 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PART = ROOT / "samples/parts/plate_holes.stl"
-GRIPPERS = [ROOT / "samples/grippers/pad_small.toml", ROOT / "samples/grippers/pad_large.toml"]
+PARTS = ROOT / "samples/parts"
+GRIPPERS = ROOT / "samples/grippers"
 DOC = ROOT / "docs/performance.md"
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
+# name: (part, grippers, pixel size, angle step or None, whole-process CLI timing too)
+CONFIGS = {
+    "plate, 2 pads, 1.0 mm": ("plate_holes", ["pad_small", "pad_large"], 1.0, None, True),
+    "plate, 2 pads, 0.5 mm": ("plate_holes", ["pad_small", "pad_large"], 0.5, None, True),
+    "plate, cups + magnet, 1.0 mm, 15°": (
+        "plate_holes",
+        ["cups_4", "magnet_rect"],
+        1.0,
+        15.0,
+        True,
+    ),
+    "plate, cups + magnet, 1.0 mm, 1 angle": (
+        "plate_holes",
+        ["cups_4", "magnet_rect"],
+        1.0,
+        360.0,
+        False,
+    ),
+    "ribbed plate, cups + magnet, 1.0 mm, 15°": (
+        "ribbed_plate",
+        ["cups_4", "magnet_rect"],
+        1.0,
+        15.0,
+        False,
+    ),
+    "ribbed plate, cups + magnet, 1.0 mm, 1 angle": (
+        "ribbed_plate",
+        ["cups_4", "magnet_rect"],
+        1.0,
+        360.0,
+        False,
+    ),
+}
 
-def worker(pixel_size: float, runs: int) -> dict:
+
+def _counting(module, name: str, counts: dict) -> None:
+    original = getattr(module, name)
+
+    def wrapper(*args, **kwargs):
+        counts[name] = counts.get(name, 0) + 1
+        return original(*args, **kwargs)
+
+    setattr(module, name, wrapper)
+
+
+def worker(config: str, runs: int) -> dict:
     """Run the pipeline stages in this process; return median stage times and peak RSS."""
     import resource
 
-    from o3dgrasp import Settings, generate_grasps, load_gripper, load_part
+    from o3dgrasp import Settings, generate_grasps, heatmaps, load_gripper, load_part
     from o3dgrasp.io import result_to_dict, write_json
 
-    stages: dict[str, list[float]] = {}
+    part_name, gripper_names, pixel, step, _ = CONFIGS[config]
+    path = PARTS / f"{part_name}.stl"
+    grippers = [load_gripper(GRIPPERS / f"{g}.toml") for g in gripper_names]
+    settings = Settings(pixel_size_mm=pixel, angle_step_deg=step)
     out = Path(tempfile.mkdtemp()) / "grasps.json"
-    grippers = [load_gripper(g) for g in GRIPPERS]
-    settings = Settings(pixel_size_mm=pixel_size)
-    load_part(PART)  # warm the imports so "load" measures reading the file
-    generate_grasps(load_part(PART), grippers, settings)
+    generate_grasps(load_part(path), grippers, settings)  # warm-up: imports, caches
+    counts: dict[str, int] = {}
+    for name in ("part_spectra", "_kernel_spectra", "_inverse_crop"):
+        _counting(heatmaps, name, counts)
+    stages: dict[str, list[float]] = {}
     for _ in range(runs):
+        counts.clear()
         t0 = time.perf_counter()
-        part = load_part(PART)
+        part = load_part(path)
         t1 = time.perf_counter()
         result = generate_grasps(part, grippers, settings)
         t2 = time.perf_counter()
@@ -53,11 +103,19 @@ def worker(pixel_size: float, runs: int) -> dict:
         for name, value in [("load", t1 - t0), *result.timings_s.items(), ("output", t3 - t2)]:
             stages.setdefault(name, []).append(value)
         stages.setdefault("generate_grasps", []).append(t2 - t1)
+        summary = {
+            "grasps": [len(r.grasps) for r in result.grippers],
+            "angles": sum(len(r.angles_deg) for r in result.grippers),
+            "views": sum(v.kept for v in result.views),
+        }
+        del result  # one result alive at a time, as in the CLI
     return {
+        **summary,
         "median_s": {k: statistics.median(v) for k, v in stages.items()},
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "grasps": [len(r.grasps) for r in result.grippers],
-        "selected": result.selected.gripper.name,
+        "part_transforms": counts.get("part_spectra", 0),
+        "kernel_transforms": counts.get("_kernel_spectra", 0),
+        "inverse_transforms": counts.get("_inverse_crop", 0),
     }
 
 
@@ -65,66 +123,83 @@ def _child(args: list[str]) -> tuple[float, float, str]:
     """Run a command; return (wall seconds, peak RSS in MB, stdout)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
-    _, status, usage = os.wait4(proc.pid, 0)
+    out, err = proc.communicate()
     wall = time.perf_counter() - t0
-    out, err = proc.stdout.read().decode(), proc.stderr.read().decode()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"benchmark command failed: {' '.join(args)}\n{err}")
-    return wall, usage.ru_maxrss / 1024, out
+    if proc.returncode != 0:
+        raise SystemExit(f"benchmark command failed: {' '.join(args)}\n{err.decode()}")
+    return wall, 0.0, out.decode()
 
 
-def run_cli(pixel_size: float, runs: int) -> dict:
+def run_cli(config: str, runs: int) -> dict:
+    part_name, gripper_names, pixel, step, _ = CONFIGS[config]
     out = Path(tempfile.mkdtemp()) / "grasps.json"
-    exe = [
-        sys.executable,
-        "-m",
-        "o3dgrasp",
-        "-q",
-        "grasp",
-        str(PART),
-        "--pixel-size",
-        str(pixel_size),
-        "--out",
-        str(out),
-    ]
-    for g in GRIPPERS:
-        exe += ["--gripper", str(g)]
-    results = [_child(exe) for _ in range(runs)]
-    return {
-        "wall_s": statistics.median(r[0] for r in results),
-        "peak_rss_mb": max(r[1] for r in results),
-    }
+    exe = [sys.executable, "-m", "o3dgrasp", "-q", "grasp", str(PARTS / f"{part_name}.stl")]
+    exe += ["--pixel-size", str(pixel), "--out", str(out)]
+    if step:
+        exe += ["--angle-step", str(step)]
+    for g in gripper_names:
+        exe += ["--gripper", str(GRIPPERS / f"{g}.toml")]
+    walls, peaks = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(exe, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=ROOT)
+        _, status, usage = os.wait4(proc.pid, 0)
+        walls.append(time.perf_counter() - t0)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise SystemExit(
+                f"benchmark command failed: {' '.join(exe)}\n{proc.stderr.read().decode()}"
+            )
+        peaks.append(usage.ru_maxrss / 1024)
+    return {"wall_s": statistics.median(walls), "peak_rss_mb": max(peaks)}
 
 
-def run_help(runs: int) -> float:
-    return statistics.median(
-        _child([sys.executable, "-m", "o3dgrasp", "--help"])[0] for _ in range(runs)
-    )
-
-
-def table(rows: dict, cli: dict, help_s: float, runs: int) -> str:
+def tables(rows: dict, cli: dict, help_s: float, runs: int) -> str:
     stage_names = ["load", "raycast", "heatmaps", "grasps", "output", "generate_grasps"]
     lines = [
         (
-            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-            f"Python {platform.python_version()}; median of {runs} runs; part "
-            f"`{PART.relative_to(ROOT)}` (300 x 200 mm, 6 holes), grippers pad_small + pad_large."
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores (all used by Open3D and scipy.fft), "
+            f"Python {platform.python_version()}; median of {runs} runs. Parts from samples/parts/ "
+            "(plate_holes: 300 x 200 x 2 mm, 6 holes; ribbed_plate: 200 x 150 mm, three 6 mm ribs)."
         ),
-        "Open3D ray casting and scipy.fft use all cores (2 here).",
         "",
-        "| pixel | "
+        "| configuration | "
         + " | ".join(stage_names)
-        + " | whole `o3dgrasp grasp` | peak RSS (stages) | peak RSS (CLI) | views kept px | grasps |",
-        "|---|" + "---|" * (len(stage_names) + 5),
+        + " | whole `o3dgrasp grasp` | peak RSS | grasps |",
+        "|---|" + "---|" * (len(stage_names) + 3),
     ]
-    for px, r in rows.items():
+    for name, r in rows.items():
         m = r["median_s"]
         cells = [f"{m[s] * 1000:.0f} ms" for s in stage_names]
+        whole = f"{cli[name]['wall_s']:.2f} s" if name in cli else "–"
+        peak = max(r["peak_rss_mb"], cli.get(name, {}).get("peak_rss_mb", 0))
         lines.append(
-            f"| {px} mm | "
+            f"| {name} | "
             + " | ".join(cells)
-            + f" | {cli[px]['wall_s']:.2f} s | {r['peak_rss_mb']:.0f} MB | {cli[px]['peak_rss_mb']:.0f} MB"
-            + f" | {r.get('pixels', '')} | {' + '.join(map(str, r['grasps']))} |"
+            + f" | {whole} | {peak:.0f} MB | {' + '.join(map(str, r['grasps']))} |"
+        )
+    lines += [
+        "",
+        "Orientation (cups_4: 90° symmetric, 6 angles; magnet_rect: 180°, 12 angles):",
+        "",
+    ]
+    lines += [
+        "| part | angles | views | part transforms | kernel transforms | inverse transforms | heatmaps | per extra angle |"
+    ]
+    lines += ["|---|---|---|---|---|---|---|---|"]
+    for part in ("plate", "ribbed plate"):
+        many, one = (
+            rows.get(f"{part}, cups + magnet, 1.0 mm, 15°"),
+            rows.get(f"{part}, cups + magnet, 1.0 mm, 1 angle"),
+        )
+        if not (many and one):
+            continue
+        extra = (many["median_s"]["heatmaps"] - one["median_s"]["heatmaps"]) / max(
+            many["angles"] - one["angles"], 1
+        )
+        lines.append(
+            f"| {part} | {many['angles']} | {many['views']} | {many['part_transforms']} | {many['kernel_transforms']}"
+            f" | {many['inverse_transforms']} | {many['median_s']['heatmaps'] * 1000:.0f} ms"
+            f" | {extra * 1000:.1f} ms ({extra / many['views'] * 1000:.1f} ms per view) |"
         )
     lines += ["", f"`o3dgrasp --help`: {help_s * 1000:.0f} ms."]
     return "\n".join(lines)
@@ -136,25 +211,26 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--runs", type=int, default=5, help="repeats per figure (median)")
     parser.add_argument(
-        "--pixel", type=float, action="append", help="pixel sizes (default 1.0 and 0.5)"
+        "--only", action="append", choices=list(CONFIGS), help="run only these configurations"
     )
     parser.add_argument(
         "--write", action="store_true", help=f"update the table in {DOC.relative_to(ROOT)}"
     )
-    parser.add_argument("--worker", type=float, help=argparse.SUPPRESS)
+    parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker is not None:
         print(json.dumps(worker(args.worker, args.runs)))
         return 0
-    pixels = args.pixel or [1.0, 0.5]
     rows, cli = {}, {}
-    for px in pixels:
-        _, _, out = _child(
-            [sys.executable, __file__, "--worker", str(px), "--runs", str(args.runs)]
-        )
-        rows[px] = json.loads(out)
-        cli[px] = run_cli(px, args.runs)
-    text = table(rows, cli, run_help(args.runs), args.runs)
+    for name in args.only or CONFIGS:
+        _, _, out = _child([sys.executable, __file__, "--worker", name, "--runs", str(args.runs)])
+        rows[name] = json.loads(out)
+        if CONFIGS[name][4]:
+            cli[name] = run_cli(name, args.runs)
+    help_s = statistics.median(
+        _child([sys.executable, "-m", "o3dgrasp", "--help"])[0] for _ in range(args.runs)
+    )
+    text = tables(rows, cli, help_s, args.runs)
     print(text)
     if args.write:
         doc = DOC.read_text()

@@ -100,6 +100,39 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="smoothness: RMS plane residual (default) or the paper's mean height difference",
     )
     p.add_argument(
+        "--angle-step",
+        type=float,
+        metavar="DEG",
+        help="step between gripper orientations (default: the gripper's own angle_step, else 15)",
+    )
+    p.add_argument(
+        "--density",
+        type=float,
+        default=7.85,
+        metavar="G_CM3",
+        help="part material density for its mass (default 7.85, steel)",
+    )
+    p.add_argument(
+        "--mass",
+        type=float,
+        metavar="KG",
+        help="part mass, instead of volume x density (needed for open meshes)",
+    )
+    p.add_argument(
+        "--accel",
+        type=float,
+        default=0.0,
+        metavar="M_S2",
+        help="robot acceleration added to gravity in the safety factor (default 0)",
+    )
+    p.add_argument(
+        "--min-safety",
+        type=float,
+        default=2.0,
+        metavar="F",
+        help="grasps with holding force / load below F are flagged and ranked last (default 2)",
+    )
+    p.add_argument(
         "--show", type=int, default=10, metavar="N", help="grasps shown in the table (default 10)"
     )
     p.set_defaults(run=run)
@@ -124,6 +157,11 @@ def run(args: argparse.Namespace) -> int:
         cog=args.cog,
         smoothness=args.smoothness,
         max_grasps=args.max_grasps,
+        angle_step_deg=args.angle_step,
+        density_g_cm3=args.density,
+        mass_kg=args.mass,
+        accel_m_s2=args.accel,
+        min_safety=args.min_safety,
     )
     if args.out:
         check_writable(args.out)
@@ -144,47 +182,50 @@ def run(args: argparse.Namespace) -> int:
 
 
 def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
+    """The short table a user reads: views, grippers with their scores, the best grasps."""
     file = file or sys.stdout
-    u = doc["units"]
-    part = doc["part"]
-    w = print
-    w(
-        f"part: {part['path']} ({part['triangles']} triangles, {'closed' if part['closed'] else 'open'} mesh, units: {u})",
-        file=file,
-    )
+
+    def say(line: str = "") -> None:
+        print(line, file=file)
+
+    u, part = doc["units"], doc["part"]
+    kind = "closed" if part["closed"] else "open"
+    say(f"part: {part['path']} ({part['triangles']} triangles, {kind} mesh, units: {u})")
     kept = [v["name"] for v in doc["views"] if v["kept"]]
     dropped = [f"{v['name']} ({v['valid_pixels']} px)" for v in doc["views"] if not v["kept"]]
-    w(
-        f"views kept: {', '.join(kept)}"
-        + (f"; discarded: {', '.join(dropped)}" if dropped else ""),
-        file=file,
+    say(
+        f"views kept: {', '.join(kept)}" + (f"; discarded: {', '.join(dropped)}" if dropped else "")
     )
-    w("grippers (selection score = max of w_og*H_og + w_ow*H_ow):", file=file)
+    say(f"part mass {part['mass_kg']:.3f} kg, weight {part['weight_n']:.2f} N")
+    say("grippers (selection score = max of w_og*H_og + w_ow*H_ow):")
     for g in doc["grippers"]:
         mark = "*" if g["name"] == doc["selected_gripper"] else " "
+        holding = sum(x["holds"] for x in g["grasps"])
         note = f"  - {g['note']}" if g.get("note") else ""
-        w(
-            f"  {mark} {g['name']:<16} {g['selection_score']:8.4f}  {len(g['grasps']):4d} grasps{note}",
-            file=file,
+        say(
+            f"  {mark} {g['name']:<16} {g['selection_score']:8.4f}  {len(g['grasps']):4d} grasps,"
+            f" {holding} hold{note}"
         )
     best = doc["grippers"][0]
-    w(f"selected: {best['name']}", file=file)
+    say(f"selected: {best['name']}")
     if not best["grasps"]:
-        w("no grasp fits this part with the selected gripper", file=file)
+        say("no grasp fits this part with the selected gripper")
     else:
-        w(
-            f"{'rank':>4}  {'score':>6}  {'view':<4}  {'position (' + u + ')':<30}  {'approach':<22}  {'overlap':>7}",
-            file=file,
+        say(
+            f"{'rank':>4}  {'score':>6}  {'view':<4}  {'position (' + u + ')':<30}  {'approach':<20}"
+            f"  {'angle':>5}  {'overlap':>7}  {'pads on':>7}  {'safety':>6}  holds"
         )
         for g in best["grasps"][:show]:
             pos = "(" + ", ".join(f"{x:8.3f}" for x in g["position"]) + ")"
             app = "(" + ", ".join(f"{x:5.2f}" for x in g["approach"]) + ")"
-            w(
-                f"{g['rank']:4d}  {g['score']:6.3f}  {g['view']:<4}  {pos:<30}  {app:<22}  {g['overlap_gripper']:7.3f}",
-                file=file,
+            pads = f"{sum(p['on'] for p in g['pads'])}/{len(g['pads'])}"
+            say(
+                f"{g['rank']:4d}  {g['score']:6.3f}  {g['view']:<4}  {pos:<30}  {app:<20}"
+                f"  {g['angle_deg']:5.0f}  {g['overlap_gripper']:7.3f}  {pads:>7}"
+                f"  {g['safety_factor']:6.2f}  {'yes' if g['holds'] else 'NO'}"
             )
         more = len(best["grasps"]) - show
         if more > 0:
-            w(f"  … {more} more" + (f" in {out}" if out else " (use --out FILE.json)"), file=file)
+            say(f"  … {more} more" + (f" in {out}" if out else " (use --out FILE.json)"))
     if out:
-        w(f"wrote {out}", file=file)
+        say(f"wrote {out}")
