@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import heatmaps as hm
 from .grasps import Grasp, cell_maxima, grasp_poses, pad_overlaps_at, spacing_filter
 from .gripper import Gripper
 from .holding import GRAVITY_M_S2, holding_force_n, part_mass_kg, safety_factor
@@ -141,8 +142,6 @@ def generate_grasps(
     >>> result = generate_grasps(part, [load_gripper("samples/grippers/pad_small.toml")])  # doctest: +SKIP
     >>> result.selected.grasps[0].object_from_tcp  # doctest: +SKIP
     """
-    from . import heatmaps as hm
-
     settings = settings or Settings()
     grippers = [grippers] if isinstance(grippers, Gripper) else list(grippers)
     if not grippers:
@@ -176,10 +175,9 @@ def generate_grasps(
     plans = [_AnglePlan.of(g, settings) for g in grippers]
     fused = [
         _fuse(
-            hm,
             part,
             kept,
-            [_angle_stack(hm, v, s, g, plan, settings) for v, s in zip(kept, spectra, strict=True)],
+            [_angle_stack(v, s, g, plan, settings) for v, s in zip(kept, spectra, strict=True)],
             g,
             plan,
             settings,
@@ -239,7 +237,7 @@ class _AnglePlan:
 
 
 def _angle_stack(
-    hm, view: View, spectra, gripper: Gripper, plan: _AnglePlan, settings: Settings
+    view: View, spectra, gripper: Gripper, plan: _AnglePlan, settings: Settings
 ) -> dict:
     """Raw per-angle maps of one gripper on one view: each (A, H, W)."""
     px = settings.pixel_size_mm
@@ -256,15 +254,11 @@ def _angle_stack(
             overlap.append((counts * on).sum(axis=0))
         else:
             overlap.append(hm.overlap_counts(spectra, footprint))
-        if height_range <= 1e-9:  # a flat view: every fit is exact, nothing can collide
-            rough = (
-                np.where(overlap[-1] > 0, 0.0, np.nan) if settings.smoothness == "plane" else None
-            )
-        else:
-            rough = None
-        if rough is None and settings.smoothness == "paper":
+        if height_range <= 1e-9:  # a flat view: every plane fit is exact
+            rough = np.where(overlap[-1] > 0, 0.0, np.nan)
+        elif settings.smoothness == "paper":
             rough = hm.paper_roughness(view.mask, view.height_mm, footprint)
-        elif rough is None:
+        else:
             rough = hm.plane_residual_rms(spectra, footprint, pixel_size_mm=px)
         roughness.append(rough.astype(np.float32))
         if height_range <= gripper.compliance_mm:
@@ -286,7 +280,6 @@ _NORMALISED = {"og": "overlap_gripper", "ow": "overlap_workpiece", "cog": "cog",
 
 
 def _fuse(
-    hm,
     part: Part,
     views: list[View],
     stacks: list[dict],
