@@ -17,20 +17,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _open3d():
-    try:
-        from o3dgrasp._open3d import import_open3d
-    except ImportError:
-        import ctypes
+    from o3dgrasp._open3d import import_open3d
 
-        try:
-            ctypes.CDLL("libusb-1.0.so.0")
-        except OSError:
-            import libusb_package
-
-            ctypes.CDLL(str(libusb_package.get_library_path()), mode=ctypes.RTLD_GLOBAL)
-        import open3d as o3d
-
-        return o3d
     return import_open3d()
 
 
