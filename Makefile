@@ -25,7 +25,7 @@ demo: $(STAMP)
 	@mkdir -p out
 	$(BIN)/o3dgrasp grasp samples/parts/plate_holes.stl \
 		--gripper samples/grippers/pad_small.toml --gripper samples/grippers/pad_large.toml \
-		--out out/grasps.json
+		--out out/grasps.json --rrd out/plate_holes.rrd
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -99,6 +99,7 @@ def generate_grasps(
     settings: Settings | None = None,
     *,
     views: Sequence[View] | None = None,
+    recording=None,
 ) -> GraspResult:
     """Generate and rank grasps of one or more grippers on *part*.
 
@@ -112,6 +113,10 @@ def generate_grasps(
     views : sequence of View, optional
         Projections from :func:`o3dgrasp.projection.project_part` with the same pixel
         size, to reuse them across calls.
+    recording : rerun.RecordingStream, optional
+        Also log every stage into this Rerun recording (see :mod:`o3dgrasp.recording`
+        and docs/recording.md); its time goes to ``timings_s["recording"]``.  Without
+        it no Rerun call is made.
 
     Returns
     -------
@@ -171,7 +176,14 @@ def generate_grasps(
     t3 = time.perf_counter()
     timings["grasps"] = t3 - t2
     ranked = select_gripper(results)
-    return GraspResult(part, settings, views, ranked, timings)
+    result = GraspResult(part, settings, views, ranked, timings)
+    if recording is not None:
+        from .recording import log_result
+
+        t4 = time.perf_counter()
+        log_result(result, recording)
+        timings["recording"] = time.perf_counter() - t4
+    return result
 
 
 def select_gripper(results: Sequence[GripperResult]) -> tuple[GripperResult, ...]:

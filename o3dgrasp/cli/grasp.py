@@ -102,6 +102,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--show", type=int, default=10, metavar="N", help="grasps shown in the table (default 10)"
     )
+    rec = p.add_argument_group(
+        "Rerun recording", "log every pipeline step for the Rerun viewer (docs/recording.md)"
+    )
+    rec.add_argument(
+        "--rrd",
+        metavar="FILE.rrd",
+        help="write a recording file (atomically); open it with `rerun FILE.rrd`",
+    )
+    rec.add_argument(
+        "--spawn", action="store_true", help="start a local Rerun viewer and stream to it"
+    )
+    rec.add_argument(
+        "--connect",
+        nargs="?",
+        const="rerun+http://127.0.0.1:9876/proxy",
+        metavar="URL",
+        help="stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy)",
+    )
     p.set_defaults(run=run)
 
 
@@ -127,6 +145,12 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.out:
         check_writable(args.out)
+    if args.rrd:
+        check_writable(args.rrd)
+    if args.connect:
+        from ..recording import check_viewer_url
+
+        check_viewer_url(args.connect)
     grippers = [load_gripper(g) for g in args.gripper]
     names = [g.name for g in grippers]
     if len(set(names)) != len(names):
@@ -134,13 +158,32 @@ def run(args: argparse.Namespace) -> int:
             f"two grippers share a name ({', '.join(names)}); names must be unique"
         )
     part = load_part(args.part, units=args.units)
-    result = generate_grasps(part, grippers, settings)
+    if args.rrd or args.spawn or args.connect:
+        from ..recording import open_recording
+
+        with open_recording(args.rrd, spawn=args.spawn, connect=args.connect) as rec:
+            result = generate_grasps(part, grippers, settings, recording=rec)
+    else:
+        result = generate_grasps(part, grippers, settings)
     document = result_to_dict(result)
     if args.out:
         write_json(args.out, document)
     if not args.quiet:
         print_summary(document, show=args.show, out=args.out)
+        if args.rrd:
+            print(f"wrote {args.rrd}; look at every step with: {_viewer()} {args.rrd}")
     return 0
+
+
+def _viewer() -> str:
+    """How to call the Rerun viewer that came with rerun-sdk, from the user's shell."""
+    import shutil
+    from pathlib import Path
+
+    beside = Path(sys.executable).with_name("rerun")
+    if shutil.which("rerun") or not beside.is_file():
+        return "rerun"
+    return str(beside)
 
 
 def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:

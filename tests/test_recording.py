@@ -1,0 +1,291 @@
+"""Rerun recordings: the documented entity tree, read back from the file, equals the run."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from o3dgrasp import Settings, generate_grasps, shapes
+from o3dgrasp.cli import main
+from o3dgrasp.errors import SourceError
+from o3dgrasp.part import make_part
+from o3dgrasp.recording import STEPS, log_result, open_recording, read_recording, view_key
+
+from .conftest import circle_gripper, plate_part
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs/recording.md"
+PLATE = str(ROOT / "samples/parts/plate_holes.stl")
+SMALL = str(ROOT / "samples/grippers/pad_small.toml")
+LARGE = str(ROOT / "samples/grippers/pad_large.toml")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """The 300 x 200 holed plate at 2 mm with two grippers, recorded to a file."""
+    path = tmp_path_factory.mktemp("rec") / "plate.rrd"
+    grippers = [circle_gripper(20.0), circle_gripper(40.0)]
+    with open_recording(path) as rec:
+        result = generate_grasps(plate_part(), grippers, Settings(pixel_size_mm=2.0), recording=rec)
+    return result, path, read_recording(path)
+
+
+def documented_rows() -> list[tuple[str, str]]:
+    """(path pattern, step) of every row of the entity table in docs/recording.md."""
+    rows = re.findall(r"^\| `(/[^`]*)` \| [^|]+ \| ([^|]+) \|", DOC.read_text(), re.MULTILINE)
+    assert len(rows) > 30, "the entity table of docs/recording.md was not found"
+    return [(p, s.strip()) for p, s in rows]
+
+
+def expand(pattern: str, result) -> list[str]:
+    views = [view_key(v.name) for v in result.views]
+    kept = [view_key(v.name) for v in result.views if v.kept]
+    out = []
+    for g in result.grippers if "{gripper}" in pattern else [None]:
+        p = pattern.replace("{gripper}", g.gripper.name) if g else pattern
+        names = kept if "{kept}" in p else views if "{view}" in p else [None]
+        out += [p.replace("{kept}", n).replace("{view}", n) if n else p for n in names]
+    return out
+
+
+def test_every_documented_path_is_recorded_and_nothing_else(recorded):
+    result, _, data = recorded
+    documented = {p for pattern, _ in documented_rows() for p in expand(pattern, result)}
+    recorded_paths = set(data) - {"/__properties"}
+    assert documented - recorded_paths == set(), "documented but not recorded"
+    assert recorded_paths - documented == set(), "recorded but not documented"
+    # The test part has discarded views, and their status says why.
+    status = data["/views/x_pos/status"].values["TextDocument:text"][0]
+    assert "discarded" in status and "valid pixels" in status
+
+
+def test_entities_sit_on_their_documented_step(recorded):
+    result, _, data = recorded
+    for pattern, step in documented_rows():
+        for path in expand(pattern, result):
+            entity = data[path]
+            if step == "static":
+                assert entity.static and entity.steps == (), path
+            elif "–" in step:
+                lo, hi = (int(s) for s in step.split("–"))
+                assert entity.steps == tuple(range(lo, hi + 1)), path
+            else:
+                assert entity.steps == (int(step),), path
+    log = data["/log"].values["TextLog:text"][0]
+    assert log.startswith(f"{len(STEPS) - 1} selection")
+
+
+def test_logged_heatmaps_equal_the_pipeline_arrays(recorded):
+    result, path, data = recorded
+    for r in result.grippers:
+        for m in r.heatmaps:
+            base = f"/grippers/{r.gripper.name}/views/{view_key(m.view)}"
+            h_c = data[f"{base}/H_c"].values["DepthImage:buffer"]
+            np.testing.assert_array_equal(h_c, m.combined.astype(np.float32))
+            h_og = data[f"{base}/H_og"].values["DepthImage:buffer"]
+            np.testing.assert_array_equal(h_og, m.overlap_gripper.astype(np.float32))
+            cog = data[f"{base}/normalised/H_cog"].values["DepthImage:buffer"]
+            np.testing.assert_array_equal(cog, m.normalised["cog"].astype(np.float32))
+            rough = data[f"{base}/roughness_mm"].values["DepthImage:buffer"]
+            np.testing.assert_array_equal(rough, m.roughness_mm.astype(np.float32))  # NaN too
+            classes = data[f"{base}/candidates"].values["SegmentationImage:buffer"]
+            np.testing.assert_array_equal(classes == 1, m.candidates)
+            np.testing.assert_array_equal(classes == 2, m.collision)
+    for v in result.views:
+        height = data[f"/views/{view_key(v.name)}/height"].values["DepthImage:buffer"]
+        np.testing.assert_array_equal(height, v.height_mm)
+        mask = data[f"/views/{view_key(v.name)}/mask"].values["SegmentationImage:buffer"]
+        np.testing.assert_array_equal(mask.astype(bool), v.mask)
+
+    # The same check with rerun's own reader, decoded by hand (API-FACTS §6).
+    from rerun.chunk import RrdReader
+
+    r = result.selected
+    m = r.heatmaps[0]
+    entity = f"/grippers/{r.gripper.name}/views/{view_key(m.view)}/H_c"
+    chunk = next(c for c in RrdReader(str(path)).stream().to_chunks() if c.entity_path == entity)
+    rb = chunk.to_record_batch()
+    buf = rb.column("DepthImage:buffer")[0].values[0].values.to_numpy()
+    fmt = rb.column("DepthImage:format")[0].as_py()[0]
+    logged = np.frombuffer(buf.tobytes(), np.float32).reshape(fmt["height"], fmt["width"])
+    np.testing.assert_allclose(logged, m.combined, rtol=1e-6, atol=1e-7)
+
+
+def test_two_grippers_are_kept_apart_and_the_selection_is_recorded(recorded):
+    result, _, data = recorded
+    names = [r.gripper.name for r in result.grippers]
+    assert sorted(names) == ["pad20", "pad40"]
+    for r in result.grippers:
+        for m, picks in zip(r.heatmaps, r.cells, strict=True):
+            base = f"/grippers/{r.gripper.name}/views/{view_key(m.view)}/H_c"
+            kept = data[f"{base}/kept"].values["Points2D:positions"]
+            np.testing.assert_array_equal(
+                kept, np.stack([picks.cols[picks.kept] + 0.5, picks.rows[picks.kept] + 0.5], 1)
+            )
+            best = data[f"{base}/best"].values["Points2D:positions"]
+            assert len(best) == len(picks.rows) == len(kept) + (~picks.kept).sum()
+        grasps = data[f"/world/grippers/{r.gripper.name}/grasps"].values
+        np.testing.assert_allclose(
+            grasps["Points3D:positions"], [g.position_mm for g in r.grasps], atol=1e-4
+        )
+        assert grasps["Points3D:labels"][0] == f"#1 {r.grasps[0].score:.3f}"
+    selection = data["/selection"].values
+    assert selection["selected_gripper"] == [result.selected.gripper.name]
+    assert selection["grippers"] == names
+    np.testing.assert_allclose(
+        selection["selection_scores"], [r.selection_score for r in result.grippers]
+    )
+    text = selection["TextDocument:text"][0]
+    assert f"Selected gripper: {result.selected.gripper.name}" in text
+    assert all(f"{r.selection_score:.4f}" in text for r in result.grippers)
+    assert result.timings_s["recording"] > 0
+
+
+def test_3d_content_is_in_the_files_units_and_under_a_root(tmp_path):
+    import rerun as rr
+
+    v, t = shapes.box((0.12, 0.08, 0.002), center=(0.06, 0.04, 0.001))
+    part = make_part(v, t, path="box_m.stl", units="m")
+    result = generate_grasps(part, circle_gripper(20.0), Settings(pixel_size_mm=2.0))
+    # A gripper with no grasp at all still gets its (empty) entities.
+    nothing = dataclasses.replace(result.grippers[0], gripper=circle_gripper(30.0), grasps=())
+    result = dataclasses.replace(result, grippers=(*result.grippers, nothing))
+    rec = rr.RecordingStream("o3dgrasp_test")
+    memory = rec.memory_recording()
+    log_result(result, rec, root="parts/box")
+    rec.flush()
+    path = tmp_path / "m.rrd"
+    path.write_bytes(memory.drain_as_bytes())
+    data = read_recording(path)
+    assert all(p.startswith("/parts/box/") for p in data if p != "/__properties")
+    mesh = data["/parts/box/world/part"].values["Mesh3D:vertex_positions"]
+    np.testing.assert_allclose(mesh.min(axis=0), [0, 0, 0], atol=1e-7)
+    np.testing.assert_allclose(mesh.max(axis=0), [0.12, 0.08, 0.002], atol=1e-7)
+    g = result.grippers[0].grasps[0]
+    logged = data["/parts/box/world/grippers/pad20/grasps"].values["Points3D:positions"][0]
+    np.testing.assert_allclose(logged, g.position_mm / 1000.0, atol=1e-7)
+    frame = data["/parts/box/world/views/z_pos"].values
+    view = next(v for v in result.views if v.name == "+z")
+    np.testing.assert_allclose(frame["Transform3D:mat3x3"][0], view.object_from_pixel[:3, :3])
+    np.testing.assert_allclose(
+        frame["Transform3D:translation"][0], view.object_from_pixel[:3, 3] / 1000.0, atol=1e-9
+    )
+    empty = data["/parts/box/world/grippers/pad30/grasps"].values["Points3D:positions"]
+    assert len(empty) == 0
+    assert data["/parts/box/run"].values["units"] == ["m"]
+
+
+def test_a_failed_run_leaves_no_file(tmp_path):
+    with pytest.raises(RuntimeError, match="boom"), open_recording(tmp_path / "x.rrd"):
+        raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_writes_a_recording_and_says_how_to_open_it(tmp_path, capsys):
+    rrd = tmp_path / "run.rrd"
+    args = ["grasp", PLATE, "-g", SMALL, "-g", LARGE, "--pixel-size", "3", "--rrd", str(rrd)]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert f"wrote {rrd}" in out and f"rerun {rrd}" in out
+    assert [p.name for p in tmp_path.iterdir()] == ["run.rrd"]  # no temporary file left
+    data = read_recording(rrd)
+    assert data["/selection"].values["selected_gripper"] == ["pad_large"]
+    assert {"/grippers/pad_small/views/z_pos/H_c", "/grippers/pad_large/views/z_pos/H_c"} <= set(
+        data
+    )
+
+
+def _bad_paths(tmp_path):
+    (tmp_path / "a_file").write_text("x")
+    return {
+        "missing directory": (tmp_path / "nowhere" / "run.rrd", "does not exist"),
+        "a directory": (tmp_path, "is a directory"),
+        "under a file": (tmp_path / "a_file" / "run.rrd", "does not exist"),
+    }
+
+
+@pytest.mark.parametrize("case", ["missing directory", "a directory", "under a file"])
+def test_bad_rrd_path_is_one_line_before_any_work(tmp_path, capsys, case):
+    rrd, message = _bad_paths(tmp_path)[case]
+    # The part does not exist either: reading it would be work, and would fail differently.
+    code = main(["grasp", str(tmp_path / "no_part.stl"), "-g", SMALL, "--rrd", str(rrd)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("o3dgrasp: error: ")
+    assert str(rrd) in err and message in err and "no_part" not in err
+
+
+def test_unwritable_rrd_directory_is_one_line_before_any_work(tmp_path, capsys, monkeypatch):
+    # Simulated: the tests may run as root, for whom every directory is writable.
+    real_access = os.access
+    monkeypatch.setattr(
+        os, "access", lambda p, mode: False if Path(p) == tmp_path else real_access(p, mode)
+    )
+    code = main(
+        ["grasp", str(tmp_path / "no_part.stl"), "-g", SMALL, "--rrd", str(tmp_path / "r.rrd")]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "is not writable" in err
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connect_streams_to_a_running_viewer_and_fails_fast_without_one(capsys):
+    import rerun as rr
+
+    port = _free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    code = main(["grasp", "no_part.stl", "-g", SMALL, "--connect", url])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "no Rerun viewer answers" in err
+
+    server = rr.RecordingStream("o3dgrasp_test_viewer")  # a gRPC server, as `rerun` runs
+    served = server.serve_grpc(grpc_port=port)
+    try:
+        assert (
+            main(["-q", "grasp", PLATE, "-g", SMALL, "--pixel-size", "4", "--connect", served]) == 0
+        )
+    finally:
+        server.disconnect()
+
+
+def test_without_a_recording_rerun_is_never_imported_and_home_stays_empty(tmp_path):
+    home = tmp_path / "home"
+    home.mkdir()
+    code = f"""
+import sys
+from o3dgrasp.cli import main
+args = ["-q", "grasp", {PLATE!r}, "-g", {SMALL!r}, "--pixel-size", "4"]
+assert main(args + ["--out", {str(tmp_path / "g.json")!r}]) == 0
+assert "rerun" not in sys.modules, "a run without a recording imported rerun"
+assert main(args + ["--rrd", {str(tmp_path / "r.rrd")!r}]) == 0
+assert "rerun" in sys.modules
+"""
+    env = {**os.environ, "HOME": str(home), "CI": "1"}
+    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "XDG_STATE_HOME"):
+        env.pop(var, None)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], check=False, env=env, capture_output=True, text=True, cwd=ROOT
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert list(home.rglob("*")) == [], "writing a recording created files in HOME"
+    assert (tmp_path / "r.rrd").stat().st_size > 0
+
+
+def test_read_recording_names_a_bad_file(tmp_path):
+    bad = tmp_path / "junk.rrd"
+    bad.write_text("not a recording")
+    with pytest.raises(SourceError, match="junk.rrd"):
+        read_recording(bad)
