@@ -2,7 +2,8 @@
 
 Each configuration runs in a fresh subprocess (so its peak RSS is its own), repeats the
 work ``--runs`` times and reports the median.  The whole-process figure times the real
-``o3dgrasp grasp`` command, start-up and imports included.
+``o3dgrasp grasp`` command, start-up and imports included; it is timed again with a Rerun
+recording (``--rrd``) at the ``--record-pixel`` sizes, for the cost of recording.
 
     python tools/bench.py                    # print the table
     python tools/bench.py --write            # also update docs/performance.md
@@ -29,7 +30,7 @@ DOC = ROOT / "docs/performance.md"
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 
-def worker(pixel_size: float, runs: int) -> dict:
+def worker(pixel_size: float, runs: int, *, record: bool = False) -> dict:
     """Run the pipeline stages in this process; return median stage times and peak RSS."""
     import resource
 
@@ -53,11 +54,34 @@ def worker(pixel_size: float, runs: int) -> dict:
         for name, value in [("load", t1 - t0), *result.timings_s.items(), ("output", t3 - t2)]:
             stages.setdefault(name, []).append(value)
         stages.setdefault("generate_grasps", []).append(t2 - t1)
-    return {
+    figures = {
         "median_s": {k: statistics.median(v) for k, v in stages.items()},
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "grasps": [len(r.grasps) for r in result.grippers],
         "selected": result.selected.gripper.name,
+    }
+    if record:  # after the peak RSS above, which is the pipeline's own
+        figures.update(record_worker(part, grippers, settings, runs))
+    return figures
+
+
+def record_worker(part, grippers, settings, runs: int) -> dict:
+    """Median in-process cost of a recording to a file (log_result and closing the file)."""
+    from o3dgrasp import generate_grasps
+    from o3dgrasp.recording import open_recording
+
+    rrd = Path(tempfile.mkdtemp()) / "run.rrd"
+    logged, closed = [], []
+    for _ in range(runs):
+        with open_recording(rrd) as rec:
+            result = generate_grasps(part, grippers, settings, recording=rec)
+            t1 = time.perf_counter()
+        closed.append(time.perf_counter() - t1)
+        logged.append(result.timings_s["recording"])
+    return {
+        "record_s": statistics.median(logged),
+        "record_close_s": statistics.median(closed),
+        "rrd_mb": rrd.stat().st_size / 1e6,
     }
 
 
@@ -73,7 +97,7 @@ def _child(args: list[str]) -> tuple[float, float, str]:
     return wall, usage.ru_maxrss / 1024, out
 
 
-def run_cli(pixel_size: float, runs: int) -> dict:
+def run_cli(pixel_size: float, runs: int, *, record: bool = False) -> dict:
     out = Path(tempfile.mkdtemp()) / "grasps.json"
     exe = [
         sys.executable,
@@ -89,6 +113,8 @@ def run_cli(pixel_size: float, runs: int) -> dict:
     ]
     for g in GRIPPERS:
         exe += ["--gripper", str(g)]
+    if record:
+        exe += ["--rrd", str(out.with_suffix(".rrd"))]
     results = [_child(exe) for _ in range(runs)]
     return {
         "wall_s": statistics.median(r[0] for r in results),
@@ -102,7 +128,7 @@ def run_help(runs: int) -> float:
     )
 
 
-def table(rows: dict, cli: dict, help_s: float, runs: int) -> str:
+def table(rows: dict, cli: dict, help_s: float, runs: int, recorded: dict | None = None) -> str:
     stage_names = ["load", "raycast", "heatmaps", "grasps", "output", "generate_grasps"]
     lines = [
         (
@@ -127,6 +153,31 @@ def table(rows: dict, cli: dict, help_s: float, runs: int) -> str:
             + f" | {r.get('pixels', '')} | {' + '.join(map(str, r['grasps']))} |"
         )
     lines += ["", f"`o3dgrasp --help`: {help_s * 1000:.0f} ms."]
+    if recorded:
+        lines += [
+            "",
+            "Rerun recording (`--rrd`, docs/recording.md), same part and grippers; allowed: +50 %.",
+            "",
+            (
+                "| pixel | whole `o3dgrasp grasp` | with `--rrd` | overhead | `log_result` "
+                "| closing the file | .rrd size | peak RSS (CLI, `--rrd`) |"
+            ),
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for px, rec in recorded.items():
+            off, on, r = cli[px]["wall_s"], rec["wall_s"], rows[px]
+            lines.append(
+                f"| {px} mm | {off:.2f} s | {on:.2f} s | {100 * (on / off - 1):+.0f} % "
+                f"| {r['record_s'] * 1000:.0f} ms | {r['record_close_s'] * 1000:.0f} ms "
+                f"| {r['rrd_mb']:.1f} MB | {rec['peak_rss_mb']:.0f} MB |"
+            )
+        lines += [
+            "",
+            (
+                "The whole-run overhead is mostly importing `rerun` (with pyarrow), which only "
+                "a run that records does."
+            ),
+        ]
     return "\n".join(lines)
 
 
@@ -141,20 +192,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--write", action="store_true", help=f"update the table in {DOC.relative_to(ROOT)}"
     )
+    parser.add_argument(
+        "--record-pixel",
+        type=float,
+        action="append",
+        help="pixel sizes at which to time a Rerun recording (default 1.0)",
+    )
     parser.add_argument("--worker", type=float, help=argparse.SUPPRESS)
+    parser.add_argument("--worker-record", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker is not None:
-        print(json.dumps(worker(args.worker, args.runs)))
+        print(json.dumps(worker(args.worker, args.runs, record=args.worker_record)))
         return 0
     pixels = args.pixel or [1.0, 0.5]
-    rows, cli = {}, {}
+    record_pixels = [px for px in (args.record_pixel or [1.0]) if px in pixels]
+    rows, cli, recorded = {}, {}, {}
     for px in pixels:
+        flags = ["--worker-record"] if px in record_pixels else []
         _, _, out = _child(
-            [sys.executable, __file__, "--worker", str(px), "--runs", str(args.runs)]
+            [sys.executable, __file__, "--worker", str(px), "--runs", str(args.runs), *flags]
         )
         rows[px] = json.loads(out)
         cli[px] = run_cli(px, args.runs)
-    text = table(rows, cli, run_help(args.runs), args.runs)
+        if px in record_pixels:
+            recorded[px] = run_cli(px, args.runs, record=True)
+    text = table(rows, cli, run_help(args.runs), args.runs, recorded)
     print(text)
     if args.write:
         doc = DOC.read_text()
