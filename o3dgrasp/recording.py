@@ -103,7 +103,7 @@ COLOURS = {
     "grasp_low": (80, 80, 220),
     "grasp_high": (255, 215, 0),
 }
-_TOP_LABELLED = 10  # grasps drawn larger (and first) in 2-D and 3-D
+_TOP_LABELLED = 10  # the best grasps are drawn larger, in 2-D and 3-D
 
 
 def view_key(name: str) -> str:
@@ -196,8 +196,10 @@ def log_result(
     scene.grasps()
     scene.selection()
     scene.run_document(recording_s=time.perf_counter() - t0)
-    if blueprint and (bp := default_blueprint(result, root=root, _rr=rr)) is not None:
-        recording.send_blueprint(bp, make_active=True, make_default=True)
+    if blueprint:
+        recording.send_blueprint(
+            default_blueprint(result, root=root), make_active=True, make_default=True
+        )
     recording.disable_timeline("step")
 
 
@@ -715,7 +717,7 @@ def _placed_outlines(
 # --------------------------------------------------------------------------------------------
 
 
-def default_blueprint(result: GraspResult, *, root: str = "/", _rr=None):
+def default_blueprint(result: GraspResult, *, root: str = "/"):
     """The layout a recording opens on.
 
     Left: the 3-D scene (part, COG, view frames and the selected gripper's grasps) above
@@ -727,11 +729,9 @@ def default_blueprint(result: GraspResult, *, root: str = "/", _rr=None):
     -------
     rerun.blueprint.Blueprint
     """
+    import rerun as rr
     import rerun.blueprint as rrb
 
-    rr = _rr
-    if rr is None:
-        import rerun as rr
     sel = _gripper_keys(rr, result.grippers)[0]
     units = result.part.units
 

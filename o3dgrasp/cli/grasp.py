@@ -183,7 +183,10 @@ def _viewer() -> str:
     beside = Path(sys.executable).with_name("rerun")
     if shutil.which("rerun") or not beside.is_file():
         return "rerun"
-    return str(beside)
+    try:
+        return str(beside.relative_to(Path.cwd()))  # e.g. .venv/bin/rerun
+    except ValueError:
+        return str(beside)
 
 
 def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
