@@ -29,9 +29,18 @@ GRIPPERS = ROOT / "samples/grippers"
 DOC = ROOT / "docs/performance.md"
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
-# name: (part, grippers, pixel size, angle step or None, whole-process CLI timing too)
+# name: (part, grippers, pixel size, angle step or None, whole-process CLI timing too,
+#        record to Rerun too)
 CONFIGS = {
     "plate, 2 pads, 1.0 mm": ("plate_holes", ["pad_small", "pad_large"], 1.0, None, True),
+    "plate, 2 pads, 1.0 mm, --rrd": (
+        "plate_holes",
+        ["pad_small", "pad_large"],
+        1.0,
+        None,
+        True,
+        True,
+    ),
     "plate, 2 pads, 0.5 mm": ("plate_holes", ["pad_small", "pad_large"], 0.5, None, True),
     "plate, cups + magnet, 1.0 mm, 15°": (
         "plate_holes",
@@ -81,7 +90,7 @@ def worker(config: str, runs: int) -> dict:
     from o3dgrasp import Settings, generate_grasps, heatmaps, load_gripper, load_part
     from o3dgrasp.io import result_to_dict, write_json
 
-    part_name, gripper_names, pixel, step, _ = CONFIGS[config]
+    part_name, gripper_names, pixel, step, _, *record = CONFIGS[config]
     path = PARTS / f"{part_name}.stl"
     grippers = [load_gripper(GRIPPERS / f"{g}.toml") for g in gripper_names]
     settings = Settings(pixel_size_mm=pixel, angle_step_deg=step)
@@ -91,12 +100,21 @@ def worker(config: str, runs: int) -> dict:
     for name in ("part_spectra", "_kernel_spectra", "_inverse_crop"):
         _counting(heatmaps, name, counts)
     stages: dict[str, list[float]] = {}
+    rrd = out.with_suffix(".rrd")
     for _ in range(runs):
         counts.clear()
         t0 = time.perf_counter()
         part = load_part(path)
         t1 = time.perf_counter()
-        result = generate_grasps(part, grippers, settings)
+        if record:
+            from o3dgrasp.recording import open_recording
+
+            with open_recording(rrd) as rec:  # closing writes the file: counted in "recording"
+                result = generate_grasps(part, grippers, settings, recording=rec)
+                t_close = time.perf_counter()
+            result.timings_s["recording"] += time.perf_counter() - t_close
+        else:
+            result = generate_grasps(part, grippers, settings)
         t2 = time.perf_counter()
         write_json(out, result_to_dict(result))
         t3 = time.perf_counter()
@@ -131,12 +149,14 @@ def _child(args: list[str]) -> tuple[float, float, str]:
 
 
 def run_cli(config: str, runs: int) -> dict:
-    part_name, gripper_names, pixel, step, _ = CONFIGS[config]
+    part_name, gripper_names, pixel, step, _, *record = CONFIGS[config]
     out = Path(tempfile.mkdtemp()) / "grasps.json"
     exe = [sys.executable, "-m", "o3dgrasp", "-q", "grasp", str(PARTS / f"{part_name}.stl")]
     exe += ["--pixel-size", str(pixel), "--out", str(out)]
     if step:
         exe += ["--angle-step", str(step)]
+    if record:
+        exe += ["--rrd", str(out.with_suffix(".rrd"))]
     for g in gripper_names:
         exe += ["--gripper", str(GRIPPERS / f"{g}.toml")]
     walls, peaks = [], []
