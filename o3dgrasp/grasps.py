@@ -49,7 +49,8 @@ class Grasp:
         Rotation of the TCP x axis about the approach axis from the view's image x axis,
         the gripper's best orientation at this pixel.
     pad_overlaps : tuple of float
-        Per pad, the fraction of its area over material.
+        Per pad, the fraction of its area in contact: over material within the gripper's
+        compliance of the contact point's height.
     pads_on : tuple of bool
         Per pad, whether it should be switched on (``pad_overlaps >= pad_min_overlap``).
     holding_force_n, safety_factor : float
@@ -211,18 +212,30 @@ def grasp_poses(
 
 
 def pad_overlaps_at(
-    mask: np.ndarray, pad_footprints: np.ndarray, rows: np.ndarray, cols: np.ndarray
+    mask: np.ndarray,
+    pad_footprints: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    *,
+    height_mm: np.ndarray | None = None,
+    tolerance_mm: float = np.inf,
 ) -> np.ndarray:
-    """Pixels over material of each pad for anchors (rows, cols): (n, n_pads) int64.
+    """Pixels in contact under each pad for anchors (rows, cols): (n, n_pads) int64.
 
-    A direct gather of the mask under each pad (only at the given anchors), the
-    reference the FFT overlap maps agree with.
+    A direct gather of the mask under each pad, only at the given anchors.  With
+    *height_mm*, a pixel counts only if its height is within *tolerance_mm* of the
+    anchor's: material far below the contact point (the plate beside a rib) does not
+    touch the pad.
     """
     k = pad_footprints.shape[1] // 2
     h, w = mask.shape
-    # Zero padding by k on every side lets each offset index the mask without bounds checks.
+    # Padding by k on every side lets each offset index the images without bounds checks.
     padded = np.zeros((h + 2 * k, w + 2 * k), bool)
     padded[k : k + h, k : k + w] = mask
+    if height_mm is not None:
+        heights = np.full(padded.shape, np.nan, np.float32)
+        heights[k : k + h, k : k + w] = height_mm
+        anchor = height_mm[rows, cols]
     out = np.zeros((len(rows), len(pad_footprints)), dtype=np.int64)
     chunk = max(1, 2**21 // max(int(pad_footprints.sum()), 1))  # bound the (n, offsets) arrays
     for p, fp in enumerate(pad_footprints):
@@ -230,5 +243,9 @@ def pad_overlaps_at(
         for start in range(0, len(rows), chunk):
             r = rows[start : start + chunk, None] + di[None]
             c = cols[start : start + chunk, None] + dj[None]
-            out[start : start + chunk, p] = padded[r, c].sum(axis=1)
+            touching = padded[r, c]
+            if height_mm is not None:
+                near = np.abs(heights[r, c] - anchor[start : start + chunk, None]) <= tolerance_mm
+                touching &= near
+            out[start : start + chunk, p] = touching.sum(axis=1)
     return out

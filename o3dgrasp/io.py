@@ -190,6 +190,8 @@ def write_atomic(path: str | os.PathLike[str], data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        # mkstemp creates the file private (0600); give it the mode a plain open() would
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -224,6 +226,12 @@ def dumps(document: dict) -> str:
 def _placeholder(lists: list[list], grasps: list) -> str:
     lists.append(grasps)
     return f"\u0000grasps{len(lists) - 1}"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_json(path: str | os.PathLike[str], document: dict) -> None:

@@ -325,7 +325,8 @@ def _fuse(
                     st["roughness"], compliance_mm=gripper.compliance_mm
                 ),
                 "collision": st["collision"],
-                "candidates": view.mask[None] & ~st["collision"],
+                # a pad with no material under it (a TCP between cups over a hole) is no grasp
+                "candidates": view.mask[None] & ~st["collision"] & (overlap > 0),
             }
         )
     maxima, selection = {}, 0.0
@@ -427,7 +428,14 @@ def _grasps(
         poses[sel] = grasp_poses(views[i], r, c, np.asarray(plan.angles_deg)[angle_index[sel]])
         for a in np.unique(angle_index[sel]):
             at = sel[angle_index[sel] == a]
-            pad_px[at] = pad_overlaps_at(views[i].mask, plan.pad_footprints[a], rows[at], cols[at])
+            pad_px[at] = pad_overlaps_at(
+                views[i].mask,
+                plan.pad_footprints[a],
+                rows[at],
+                cols[at],
+                height_mm=views[i].height_mm,
+                tolerance_mm=gripper.compliance_mm,
+            )
     fraction = pad_px / np.maximum(pad_area[angle_index], 1)
     on = fraction >= gripper.pad_min_overlap - 1e-9
     working = on if gripper.switchable else np.ones_like(on)

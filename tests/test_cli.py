@@ -171,3 +171,20 @@ def test_module_entry_point_runs():
         [sys.executable, "-m", "o3dgrasp", "--version"], capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == "o3dgrasp 0.1.0"
+
+
+def test_output_file_gets_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    out = tmp_path / "g.json"
+    assert main(["-q", "grasp", PLATE, "-g", SMALL, "--out", str(out), "--max-grasps", "1"]) == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~umask
+
+
+def test_a_closed_pipe_is_no_traceback():
+    cmd = f"{sys.executable} -m o3dgrasp grasp {PLATE} -g {SMALL} | head -1"
+    out = subprocess.run(["bash", "-c", cmd], check=False, capture_output=True, text=True)
+    assert out.stdout.startswith("part: ") and "Traceback" not in out.stderr

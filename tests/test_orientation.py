@@ -246,3 +246,19 @@ def test_views_are_projected_once_for_every_gripper_and_angle(holed_plate, monke
     )
     assert calls["part_spectra"] == sum(v.kept for v in views) == 2
     assert len(result.grippers[0].angles_deg) + len(result.grippers[1].angles_deg) == 12 + 6
+
+
+def test_material_far_below_the_contact_point_is_no_contact():
+    # 4 mm wide ribs stand 6 mm above the plate: a 50 mm pad on a rib top covers the plate
+    # in projection (H_og ~ 1), but only the rib within its 5 mm compliance touches it.
+    part = make_part(*shapes.ribbed_plate(size_xy=(200, 150), rib_height_mm=6, rib_width_mm=4))
+    pad = Gripper("pad", "vacuum", 5.0, (Pad("circle", 0, 0, diameter_mm=50.0),))
+    grasps = generate_grasps(part, pad).selected.grasps
+    on_ribs = [g for g in grasps if abs(g.position_mm[2] - 8.0) < 1e-3]
+    assert on_ribs and max(g.overlap_gripper for g in on_ribs) > 0.9
+    rib_share = 4 * 50 / (math.pi * 25**2)  # at most a 4 x 50 mm strip of the disc
+    assert all(g.pad_overlaps[0] <= rib_share + 0.03 for g in on_ribs)
+    # The holding force uses that contact area, not the projected overlap.
+    footprint_mm2 = pad.footprint(1.0).sum()
+    for g in on_ribs:
+        assert g.holding_force_n == pytest.approx(60e3 * g.pad_overlaps[0] * footprint_mm2 * 1e-6)
