@@ -13,11 +13,11 @@ import sys
 
 from .. import __version__
 from ..errors import O3dGraspError
-from . import grasp
+from . import evaluate, fit_weights, grasp, grid
 
 __all__ = ["build_parser", "main"]
 
-COMMANDS = (grasp,)
+COMMANDS = (grasp, grid, evaluate, fit_weights)
 
 
 class _OneLine(logging.Formatter):

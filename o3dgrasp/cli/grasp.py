@@ -102,6 +102,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--show", type=int, default=10, metavar="N", help="grasps shown in the table (default 10)"
     )
+    p.add_argument(
+        "--report",
+        metavar="DIR",
+        help="write PNGs of the selected gripper's heatmaps and ranked grasps per kept view",
+    )
     p.set_defaults(run=run)
 
 
@@ -127,6 +132,10 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.out:
         check_writable(args.out)
+    if args.report:
+        from ..report import check_report_dir
+
+        check_report_dir(args.report)
     grippers = [load_gripper(g) for g in args.gripper]
     names = [g.name for g in grippers]
     if len(set(names)) != len(names):
@@ -136,10 +145,21 @@ def run(args: argparse.Namespace) -> int:
     part = load_part(args.part, units=args.units)
     result = generate_grasps(part, grippers, settings)
     document = result_to_dict(result)
+    pictures = {}
+    if args.report:
+        from ..report import report_pngs
+
+        pictures = report_pngs(result)  # drawn before anything is written
     if args.out:
         write_json(args.out, document)
+    if args.report:
+        from ..report import write_report
+
+        write_report(args.report, pictures)
     if not args.quiet:
         print_summary(document, show=args.show, out=args.out)
+        if args.report:
+            print(f"wrote {len(pictures)} PNGs to {args.report}")
     return 0
 
 

@@ -1,0 +1,153 @@
+"""Options and helpers shared by the lab commands (grid, evaluate, fit-weights).
+
+Nothing heavy is imported at module level: ``o3dgrasp --help`` imports this module.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import InvalidInputError
+
+VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")  # o3dgrasp.projection.VIEW_NAMES
+
+
+def add_geometry_options(p: argparse.ArgumentParser, *, weights: bool = True) -> None:
+    """The options that decide how the part is projected and its heatmaps computed."""
+    p.add_argument(
+        "--view",
+        choices=VIEW_NAMES,
+        default="+z",
+        help="the view the measurement points lie on (default +z, the top view)",
+    )
+    p.add_argument(
+        "--units",
+        choices=("mm", "m", "in"),
+        default="mm",
+        help="the part file's length unit; CSV coordinates are in it too (default mm)",
+    )
+    p.add_argument(
+        "--pixel-size",
+        type=float,
+        default=1.0,
+        metavar="MM",
+        help="projection pixel size in mm (default 1.0)",
+    )
+    p.add_argument(
+        "--views",
+        choices=("principal", "world"),
+        default="principal",
+        help="view axes: the part's principal frame (default) or the file's own axes",
+    )
+    p.add_argument(
+        "--min-view-fraction",
+        type=float,
+        default=0.6,
+        metavar="F",
+        help="discard views with fewer valid pixels than F x the largest view's (default 0.6)",
+    )
+    if weights:
+        p.add_argument(
+            "--weights",
+            metavar="og=..,ow=..,cog=..,s=..",
+            help="heatmap weights (default og=1.8,ow=0.01,cog=1.5,s=0.5)",
+        )
+        p.add_argument(
+            "--cog",
+            choices=("mass", "projection"),
+            default="mass",
+            help="centre of gravity: 3-D centre of mass (default) or the paper's pixel centroid",
+        )
+        p.add_argument(
+            "--smoothness",
+            choices=("plane", "paper"),
+            default="plane",
+            help="smoothness: RMS plane residual (default) or the paper's mean height difference",
+        )
+
+
+def settings_from(args: argparse.Namespace, *, weights=None):
+    from ..settings import Settings, Weights
+
+    if weights is None:
+        weights = Weights.parse(args.weights) if getattr(args, "weights", None) else Weights()
+    return Settings(
+        pixel_size_mm=args.pixel_size,
+        weights=weights,
+        views=args.views,
+        min_view_fraction=args.min_view_fraction,
+        cog=getattr(args, "cog", "mass"),
+        smoothness=getattr(args, "smoothness", "plane"),
+    )
+
+
+def parse_sets(args: argparse.Namespace, command: str) -> list[tuple[str, str, str]]:
+    """``(part, gripper, csv)`` triples from ``PART --gripper G --measurements CSV`` or
+    from ``PART:GRIPPER:CSV`` arguments."""
+    single = args.gripper is not None or args.measurements is not None
+    if single:
+        if args.gripper is None or args.measurements is None:
+            raise InvalidInputError(f"{command}: give both --gripper and --measurements")
+        if len(args.sets) != 1:
+            raise InvalidInputError(
+                f"{command}: with --gripper and --measurements give one PART "
+                f"(got {len(args.sets)}); for several use PART:GRIPPER:CSV"
+            )
+        return [(args.sets[0], args.gripper, args.measurements)]
+    triples = []
+    for text in args.sets:
+        fields = text.split(":")
+        if len(fields) != 3 or not all(fields):
+            raise InvalidInputError(
+                f"{command}: {text!r} is not PART:GRIPPER:CSV "
+                "(or give one PART with --gripper and --measurements)"
+            )
+        triples.append(tuple(fields))
+    return triples
+
+
+class Loader:
+    """Loads parts, grippers and grasp results once each (several sets may share them)."""
+
+    def __init__(self, args: argparse.Namespace, settings) -> None:
+        self.args = args
+        self.settings = settings
+        self._parts: dict = {}
+        self._grippers: dict = {}
+        self._views: dict = {}
+        self._results: dict = {}
+
+    def part(self, path: str):
+        from ..part import load_part
+
+        if path not in self._parts:
+            self._parts[path] = load_part(path, units=self.args.units)
+        return self._parts[path]
+
+    def gripper(self, path: str):
+        from ..gripper import load_gripper
+
+        if path not in self._grippers:
+            self._grippers[path] = load_gripper(path)
+        return self._grippers[path]
+
+    def result(self, part_path: str, gripper_path: str):
+        """The grasp result of one part with one gripper (projections shared per part)."""
+        from ..pipeline import generate_grasps
+        from ..projection import project_part
+
+        key = (part_path, gripper_path)
+        if key not in self._results:
+            part = self.part(part_path)
+            if part_path not in self._views:
+                s = self.settings
+                self._views[part_path] = project_part(
+                    part,
+                    pixel_size_mm=s.pixel_size_mm,
+                    views=s.views,
+                    min_view_fraction=s.min_view_fraction,
+                )
+            self._results[key] = generate_grasps(
+                part, [self.gripper(gripper_path)], self.settings, views=self._views[part_path]
+            )
+        return self._results[key]

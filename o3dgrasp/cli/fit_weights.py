@@ -1,0 +1,196 @@
+"""``o3dgrasp fit-weights``: weights of the combined heatmap fitted to measured pressure."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from ._lab import Loader, add_geometry_options, parse_sets, settings_from
+
+HELP = "fit the combined-heatmap weights to measured pressure of several parts"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fit-weights",
+        help=HELP,
+        description=(
+            "Find the weights of the combined heatmap H_c that maximise its mean Pearson "
+            "correlation with the measured pressure over several measured parts, starting "
+            "from the paper's og=1.8, ow=0.01, cog=1.5, s=0.5. A correlation ignores the "
+            "scale of H_c, and on one view H_og and H_ow are the same map up to a factor, "
+            "so og and ow are held and cog and s fitted (bounded, deterministic). Each set "
+            "is also scored with weights fitted on the others (leave one part out), so an "
+            "over-fit shows. The result is never worse than the start weights. See "
+            "docs/lab.md."
+        ),
+        epilog=(
+            "example: o3dgrasp fit-weights a.stl:pad.toml:a.csv b.stl:pad.toml:b.csv "
+            "--out weights.json"
+        ),
+    )
+    p.add_argument(
+        "sets",
+        nargs="+",
+        metavar="PART:GRIPPER:CSV",
+        help="measurement sets (or one PART with --gripper and --measurements)",
+    )
+    p.add_argument("--gripper", "-g", metavar="G.toml", help="gripper file (with one PART)")
+    p.add_argument("--measurements", "-m", metavar="CSV", help="measurement file (with one PART)")
+    p.add_argument(
+        "--start",
+        metavar="og=..,ow=..,cog=..,s=..",
+        help="start weights (default the paper's og=1.8,ow=0.01,cog=1.5,s=0.5)",
+    )
+    p.add_argument(
+        "--max-weight",
+        type=float,
+        default=10.0,
+        metavar="W",
+        help="upper bound of the fitted w_cog and w_s (default 10)",
+    )
+    p.add_argument("--out", "-o", metavar="FIT.json", help="write the fit as JSON (atomically)")
+    p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="the leave-one-part-out figure (default: the --out name with .png)",
+    )
+    add_geometry_options(p, weights=False)
+    p.add_argument(
+        "--cog",
+        choices=("mass", "projection"),
+        default="mass",
+        help="centre of gravity: 3-D centre of mass (default) or the paper's pixel centroid",
+    )
+    p.add_argument(
+        "--smoothness",
+        choices=("plane", "paper"),
+        default="plane",
+        help="smoothness: RMS plane residual (default) or the paper's mean height difference",
+    )
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import lab
+    from ..errors import InvalidInputError
+    from ..fitting import fit_set, fit_weights
+    from ..io import check_writable, write_atomic, write_json
+    from ..settings import UNITS_TO_MM, Weights
+
+    triples = parse_sets(args, "fit-weights")
+    start = Weights.parse(args.start) if args.start else Weights()
+    if not (math.isfinite(args.max_weight) and args.max_weight > 0):
+        raise InvalidInputError(f"--max-weight must be > 0, got {args.max_weight:g}")
+    settings = settings_from(args, weights=start)
+    if args.out:
+        check_writable(args.out)
+    plot = args.plot or (str(Path(args.out).with_suffix(".png")) if args.out else None)
+    if plot:
+        from ..report import require_matplotlib
+
+        check_writable(plot)
+        require_matplotlib()
+
+    # The measurement files first: a bad one fails in a moment, before any projection.
+    measured = [lab.read_measurements(t[2], mm_per_unit=UNITS_TO_MM[args.units]) for t in triples]
+    loader = Loader(args, settings)
+    sets = [
+        fit_set(loader.result(part_path, gripper_path), m, view=args.view)
+        for (part_path, gripper_path, _), m in zip(triples, measured, strict=True)
+    ]
+    names = [s.name for s in sets]
+    if len(set(names)) != len(names):  # the same part and gripper measured twice
+        sets = [
+            type(s)(f"{s.name}#{i}", s.features, s.pressure) for i, s in enumerate(sets, start=1)
+        ]
+    fit = fit_weights(sets, start=start, max_weight=args.max_weight)
+
+    document = _document(fit, triples)
+    picture = None
+    if plot:
+        from ..report import fit_png
+
+        picture = fit_png(fit)
+    if args.out:
+        write_json(args.out, document)
+    if plot:
+        write_atomic(plot, picture)
+    if not args.quiet:
+        _print(fit, args.view)
+        for path in (args.out, plot):
+            if path:
+                print(f"wrote {path}")
+    return 0
+
+
+def _weights_text(w) -> str:
+    return f"og={w.og:.6g},ow={w.ow:.6g},cog={w.cog:.6g},s={w.s:.6g}"
+
+
+def _document(fit, triples) -> dict:
+    from ..io import _clean
+
+    return _clean(
+        {
+            "objective": "mean Pearson r of H_c with the mean pressure over the sets",
+            "fitted": ["cog", "s"],
+            "held": ["og", "ow"],
+            "max_weight": fit.max_weight,
+            "start": fit.start.as_dict(),
+            "weights": fit.weights.as_dict(),
+            "weights_option": _weights_text(fit.weights),
+            "improved": fit.improved,
+            "mean_r_start": fit.mean_r_start,
+            "mean_r_fitted": fit.mean_r_fitted,
+            "gain": fit.gain,
+            "mean_r_left_out": fit.mean_r_left_out,
+            "sets": [
+                {
+                    "name": name,
+                    "part": t[0],
+                    "gripper": t[1],
+                    "measurements": t[2],
+                    "r_start": fit.r_start[k],
+                    "r_fitted": fit.r_fitted[k],
+                    "r_left_out": fit.r_left_out[k],
+                    **(
+                        {"left_out_weights": fit.left_out_weights[k].as_dict()}
+                        if fit.left_out_weights
+                        else {}
+                    ),
+                }
+                for k, (name, t) in enumerate(zip(fit.names, triples, strict=True))
+            ],
+        }
+    )
+
+
+def _print(fit, view: str) -> None:
+    print(f"{len(fit.names)} measurement set(s), view {view}; r = Pearson r of H_c with pressure")
+    print(f"{'weights':<18} {'og':>6} {'ow':>6} {'cog':>7} {'s':>7}  {'mean r':>7}")
+    for label, w, r in (
+        ("start", fit.start, fit.mean_r_start),
+        ("fitted", fit.weights, fit.mean_r_fitted),
+    ):
+        print(f"{label:<18} {w.og:6.3g} {w.ow:6.3g} {w.cog:7.3f} {w.s:7.3f}  {r:7.3f}")
+    if fit.improved:
+        print(f"gain over the start weights: {fit.gain:+.3f} mean r")
+    else:
+        print("no weights beat the start weights: keeping them")
+    width = max(len(n) for n in fit.names)
+    print(f"{'set':<{width}}  {'r start':>7}  {'r fitted':>8}  {'r left out':>10}")
+    for k, name in enumerate(fit.names):
+        left = fit.r_left_out[k]
+        left_text = "n/a" if math.isnan(left) else f"{left:.3f}"
+        print(f"{name:<{width}}  {fit.r_start[k]:7.3f}  {fit.r_fitted[k]:8.3f}  {left_text:>10}")
+    if fit.left_out_weights:
+        print(
+            f"leave-one-part-out mean r: {fit.mean_r_left_out:.3f} "
+            f"(start weights: {fit.mean_r_start:.3f}); a value well below the fitted "
+            f"{fit.mean_r_fitted:.3f} means the fit does not carry over to new parts"
+        )
+    else:
+        print("one set only: no leave-one-part-out check (measure more parts)")
+    print(f"use: --weights {_weights_text(fit.weights)}")

@@ -1,0 +1,129 @@
+"""``o3dgrasp grid``: measurement points for the linear-axis rig (paper 5.1)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from ._lab import add_geometry_options, settings_from
+
+HELP = "measurement points on a regular grid over a view of the part, for the rig"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "grid",
+        help=HELP,
+        description=(
+            "Place measurement points on a regular grid over one view of PART, keep those "
+            "where the gripper's anchor (TCP) is on material, and write them as CSV in the "
+            "part file's frame and units (id, x, y, z, approach_x, approach_y, approach_z) "
+            "in the order the rig should visit them, with a PNG of the points drawn over "
+            "the part. Append the measured pressures as columns p1, p2, ... and pass the "
+            "file to 'o3dgrasp evaluate'."
+        ),
+        epilog=(
+            "example: o3dgrasp grid samples/parts/hex_plate.stl "
+            "--gripper samples/grippers/pad_small.toml --spacing 15 --out points.csv"
+        ),
+    )
+    p.add_argument("part", metavar="PART", help="part mesh: STL, OBJ, PLY, OFF, GLB or GLTF")
+    p.add_argument("--gripper", "-g", metavar="G.toml", required=True, help="gripper file")
+    p.add_argument(
+        "--spacing",
+        type=float,
+        default=15.0,
+        metavar="D",
+        help="grid spacing in the part's units (default 15; the paper used 10-20 mm)",
+    )
+    p.add_argument(
+        "--out", "-o", metavar="POINTS.csv", required=True, help="CSV to write (atomically)"
+    )
+    p.add_argument(
+        "--png",
+        metavar="FILE.png",
+        help="picture of the points over the part (default: the CSV's name with .png)",
+    )
+    p.add_argument(
+        "--keep-collisions",
+        action="store_true",
+        help="also keep points where the pad would hit higher material (left out by default)",
+    )
+    add_geometry_options(p, weights=False)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import heatmaps as hm
+    from .. import lab
+    from ..errors import InvalidInputError
+    from ..gripper import load_gripper
+    from ..io import check_writable, write_atomic
+    from ..part import load_part
+    from ..projection import project_part
+    from ..report import grid_png, require_matplotlib
+
+    if not (math.isfinite(args.spacing) and args.spacing > 0):
+        raise InvalidInputError(f"--spacing must be > 0, got {args.spacing:g}")
+    settings = settings_from(args)
+    out = check_writable(args.out)
+    png = check_writable(args.png or out.with_suffix(".png"))
+    if png.resolve() == out.resolve():
+        raise InvalidInputError(f"{png}: the picture would overwrite the CSV; give another --png")
+    require_matplotlib()
+    gripper = load_gripper(args.gripper)
+    part = load_part(args.part, units=args.units)
+    views = project_part(
+        part,
+        pixel_size_mm=settings.pixel_size_mm,
+        views=settings.views,
+        min_view_fraction=settings.min_view_fraction,
+    )
+    view = next(v for v in views if v.name == args.view)
+    if not view.mask.any():
+        raise InvalidInputError(f"{args.part}: view {args.view} sees nothing of the part")
+    exclude = None
+    if not args.keep_collisions:
+        exclude = hm.collision_mask(
+            view.mask,
+            view.height_mm,
+            gripper.footprint(settings.pixel_size_mm),
+            compliance_mm=gripper.compliance_mm,
+        )
+    spacing_mm = args.spacing * part.mm_per_unit
+    grid = lab.grid_points(
+        view,
+        spacing_mm=spacing_mm,
+        extent_mm=lab.part_extent_mm(view, part.vertices_mm),
+        exclude=exclude,
+    )
+    if len(grid) == 0:
+        raise InvalidInputError(
+            f"{args.part}: no grid point at {args.spacing:g} {part.units} spacing lies on the "
+            f"part in view {args.view}; try a smaller --spacing"
+        )
+    text = lab.grid_csv(grid, mm_per_unit=part.mm_per_unit)
+    picture = grid_png(
+        view,
+        grid,
+        part_name=Path(args.part).stem,
+        gripper=gripper,
+        units=part.units,
+        mm_per_unit=part.mm_per_unit,
+    )
+    write_atomic(out, text.encode("utf-8"))
+    write_atomic(png, picture)
+    if not args.quiet:
+        note = (
+            f"; {grid.skipped} left out where {gripper.name} would collide" if grid.skipped else ""
+        )
+        kept = (
+            "" if view.kept else f" (note: view {view.name} is discarded by grasp: {view.reason})"
+        )
+        print(
+            f"{len(grid)} points, {args.spacing:g} {part.units} apart, in view {view.name} of "
+            f"{args.part}{note}{kept}"
+        )
+        print(f"wrote {out} and {png}")
+    return 0

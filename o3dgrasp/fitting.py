@@ -1,0 +1,300 @@
+"""Fit the weights of the combined heatmap (paper eq. 4) to measured vacuum pressure.
+
+The objective is the mean, over measurement sets (one per part and gripper), of the
+Pearson correlation between H_c at the measured points and the mean pressure there.
+H_c = w_og·H̃_og + w_ow·H̃_ow + w_cog·H̃_cog + w_s·H̃_s is linear in the weights and so is
+bilinear sampling, so each set is reduced once to the four normalised maps sampled at its
+points, an (n, 4) matrix; no heatmap is recomputed while fitting.
+
+Which weights are free, and why:
+
+* a correlation does not change when H_c is scaled, so only the *ratios* of the weights
+  can be fitted; the scale is fixed by keeping ``w_og`` at its start value (1.8 by
+  default), which also keeps Table 1's 255 x w_og = 459 "full fit" scale;
+* within one view H̃_og and H̃_ow are the same map up to a constant factor (both are H_o
+  divided by a constant), so measurements on one view cannot tell ``w_og`` from ``w_ow``;
+  ``w_ow`` is kept at its start value, and with it the gripper-selection trade-off of
+  paper 4.1, which depends only on ``w_og : w_ow``.
+
+So ``w_cog`` and ``w_s`` are fitted, bounded to ``[0, max_weight]``: a deterministic
+grid search over both, polished with L-BFGS-B from the best grid points and from the
+start weights.  If nothing beats the start weights, the start weights are returned:
+the reported mean correlation is never below theirs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .errors import InvalidInputError
+from .settings import Weights
+
+__all__ = ["KEYS", "FitSet", "WeightFit", "correlations", "fit_set", "fit_weights"]
+
+#: Order of the weights in feature matrices: H̃_og, H̃_ow, H̃_cog, H̃_s.
+KEYS = ("og", "ow", "cog", "s")
+_GRID = 21  # grid-search steps per fitted weight
+_IMPROVED = 1e-9  # a fit must beat the start's mean r by more than this to replace it
+
+
+@dataclass(frozen=True, slots=True)
+class FitSet:
+    """One measurement set reduced for fitting.
+
+    Attributes
+    ----------
+    name : str
+        ``part/gripper``, for tables and figures.
+    features : (n, 4) float64
+        H̃_og, H̃_ow, H̃_cog, H̃_s sampled (bilinear) at the measured points.
+    pressure : (n,) float64
+        Mean pressure at each point.
+    """
+
+    name: str
+    features: np.ndarray
+    pressure: np.ndarray
+
+    def __post_init__(self) -> None:
+        f = np.asarray(self.features, dtype=np.float64)
+        p = np.asarray(self.pressure, dtype=np.float64).ravel()
+        if f.ndim != 2 or f.shape[1] != len(KEYS) or len(f) != len(p):
+            raise InvalidInputError(
+                f"{self.name}: features must be (n, 4) with n = {len(p)} pressures, got {f.shape}"
+            )
+        if len(p) < 3:
+            raise InvalidInputError(f"{self.name}: fitting needs at least 3 points, got {len(p)}")
+        if not (np.isfinite(f).all() and np.isfinite(p).all()):
+            raise InvalidInputError(f"{self.name}: features and pressures must be finite")
+        if np.ptp(p) == 0:
+            raise InvalidInputError(
+                f"{self.name}: the pressure is the same at every point; nothing to correlate"
+            )
+        object.__setattr__(self, "features", f)
+        object.__setattr__(self, "pressure", p)
+
+
+def fit_set(result, measurements, *, view: str = "+z", name: str | None = None) -> FitSet:
+    """Reduce one measured part to a :class:`FitSet`.
+
+    Parameters
+    ----------
+    result : o3dgrasp.GraspResult
+        From :func:`o3dgrasp.generate_grasps` with the one measured gripper.
+    measurements : o3dgrasp.lab.Measurements
+    view : str
+        The view the points lie on.
+    name : str, optional
+        Default ``part-stem/gripper``.
+    """
+    from pathlib import Path
+
+    from .lab import _view_heatmaps, bilinear, find_view, locate
+
+    gripper_result = result.grippers[0]
+    the_view = find_view(result, view)
+    maps = _view_heatmaps(gripper_result, view)
+    pixel_xy = locate(the_view, measurements)
+    px = the_view.pixel_size_mm
+    features = np.stack(
+        [bilinear(maps.normalised[k], pixel_xy, pixel_size_mm=px) for k in KEYS], axis=1
+    )
+    label = name or f"{Path(result.part.path).stem}/{gripper_result.gripper.name}"
+    return FitSet(label, features, measurements.pressure_mean)
+
+
+def correlations(sets: Sequence[FitSet], weights: np.ndarray) -> np.ndarray:
+    """Pearson r of H_c = features @ w with the pressure, for many weight vectors at once.
+
+    Parameters
+    ----------
+    sets : sequence of FitSet
+    weights : (G, 4) float
+        Weight vectors in :data:`KEYS` order.
+
+    Returns
+    -------
+    (G, len(sets)) float64
+        0 where H_c is constant over a set's points (no linear relation to measure).
+    """
+    w = np.atleast_2d(np.asarray(weights, dtype=np.float64))
+    out = np.empty((len(w), len(sets)))
+    for k, s in enumerate(sets):
+        h = s.features @ w.T  # (n, G)
+        hc = h - h.mean(axis=0)
+        pc = s.pressure - s.pressure.mean()
+        hh = np.einsum("ij,ij->j", hc, hc)
+        scale = np.einsum("ij,ij->j", h, h) + 1.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = (hc.T @ pc) / np.sqrt(hh * (pc @ pc))
+        out[:, k] = np.where(hh > 1e-24 * scale, np.clip(r, -1.0, 1.0), 0.0)
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class WeightFit:
+    """The outcome of :func:`fit_weights`.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The sets, in input order.
+    start, weights : Weights
+        The start weights and the fitted ones (equal to ``start`` unless ``improved``).
+    improved : bool
+        The fit beat the start weights' mean correlation.
+    r_start, r_fitted : (k,) float64
+        Each set's Pearson r with the start and the fitted weights.
+    r_left_out : (k,) float64
+        Each set's r with weights fitted on the *other* sets (leave one part out); NaN
+        with a single set.
+    left_out_weights : tuple of Weights
+        Those weights, one per set (empty with a single set).
+    grid_cog, grid_s : (G,) float64
+        The grid of the search over w_cog and w_s.
+    grid_mean_r : (G, G) float64
+        Mean r over all sets at each grid point, ``[i_s, i_cog]``.
+    max_weight : float
+        Upper bound of the fitted weights.
+    """
+
+    names: tuple[str, ...]
+    start: Weights
+    weights: Weights
+    improved: bool
+    r_start: np.ndarray
+    r_fitted: np.ndarray
+    r_left_out: np.ndarray
+    left_out_weights: tuple[Weights, ...]
+    grid_cog: np.ndarray
+    grid_s: np.ndarray
+    grid_mean_r: np.ndarray
+    max_weight: float
+
+    @property
+    def mean_r_start(self) -> float:
+        return float(self.r_start.mean())
+
+    @property
+    def mean_r_fitted(self) -> float:
+        return float(self.r_fitted.mean())
+
+    @property
+    def gain(self) -> float:
+        """Mean r of the fitted weights minus that of the start weights (>= 0)."""
+        return self.mean_r_fitted - self.mean_r_start
+
+    @property
+    def mean_r_left_out(self) -> float:
+        return float(np.mean(self.r_left_out)) if len(self.left_out_weights) else math.nan
+
+
+def _vectors(start: Weights, cog: np.ndarray, s: np.ndarray) -> np.ndarray:
+    cog, s = np.broadcast_arrays(np.asarray(cog, np.float64), np.asarray(s, np.float64))
+    return np.stack(
+        [np.full(cog.shape, start.og), np.full(cog.shape, start.ow), cog, s], axis=-1
+    ).reshape(-1, 4)
+
+
+def _mean_r(sets: Sequence[FitSet], start: Weights, theta: np.ndarray) -> float:
+    return float(correlations(sets, _vectors(start, theta[0], theta[1])).mean())
+
+
+def _fit(sets: Sequence[FitSet], start: Weights, max_weight: float):
+    """Best (w_cog, w_s) for *sets*: grid search, then L-BFGS-B polish; never below start."""
+    from scipy.optimize import minimize
+
+    grid = max_weight * np.linspace(0.0, 1.0, _GRID) ** 2  # finer near 0, where weights sit
+    cog, s = np.meshgrid(grid, grid)  # [i_s, i_cog]
+    mean_r = correlations(sets, _vectors(start, cog, s)).mean(axis=1).reshape(cog.shape)
+    theta0 = np.clip([start.cog, start.s], 0.0, max_weight)
+    r0 = _mean_r(sets, start, np.array([start.cog, start.s]))
+    # Stable order: best grid points first (ties by index), then the start point.
+    order = np.lexsort((np.arange(mean_r.size), -mean_r.ravel()))[:3]
+    seeds = [np.array([cog.ravel()[i], s.ravel()[i]]) for i in order] + [theta0]
+    best_theta, best_r = np.array([start.cog, start.s]), r0
+    for seed in seeds:
+        res = minimize(
+            lambda t: -_mean_r(sets, start, t),
+            seed,
+            method="L-BFGS-B",
+            bounds=[(0.0, max_weight)] * 2,
+            options={"ftol": 1e-13, "gtol": 1e-10, "maxiter": 200},
+        )
+        for theta in (seed, np.clip(res.x, 0.0, max_weight)):
+            r = _mean_r(sets, start, theta)
+            if r > best_r + _IMPROVED:
+                best_theta, best_r = theta, r
+    improved = best_r > r0 + _IMPROVED
+    weights = (
+        replace(start, cog=float(best_theta[0]), s=float(best_theta[1])) if improved else start
+    )
+    return weights, improved, (grid, mean_r)
+
+
+def fit_weights(
+    sets: Sequence[FitSet],
+    *,
+    start: Weights | None = None,
+    max_weight: float = 10.0,
+    leave_one_out: bool = True,
+) -> WeightFit:
+    """Fit w_cog and w_s to maximise the mean correlation of H_c with pressure.
+
+    Parameters
+    ----------
+    sets : sequence of FitSet
+        One per measured part (and gripper); from :func:`fit_set`.
+    start : Weights, optional
+        Start weights, default the paper's 1.8 / 0.01 / 1.5 / 0.5; ``og`` and ``ow`` stay
+        fixed (see the module docstring).
+    max_weight : float
+        Upper bound of w_cog and w_s.
+    leave_one_out : bool
+        Also fit once without each set and score that set (the over-fitting check).
+
+    Returns
+    -------
+    WeightFit
+        Its ``mean_r_fitted`` is never below ``mean_r_start``.
+    """
+    start = start or Weights()
+    sets = list(sets)
+    if not sets:
+        raise InvalidInputError("fit-weights needs at least one measurement set")
+    if not (isinstance(max_weight, int | float) and math.isfinite(max_weight) and max_weight > 0):
+        raise InvalidInputError(f"`max_weight` must be > 0, got {max_weight!r}")
+    if start.og + start.ow <= 0:
+        raise InvalidInputError(
+            "the start weights need og + ow > 0: they are kept fixed and set the scale"
+        )
+    names = tuple(s.name for s in sets)
+    weights, improved, (grid, grid_r) = _fit(sets, start, float(max_weight))
+    as_vector = [[getattr(w, k) for k in KEYS] for w in (start, weights)]
+    r_start, r_fitted = correlations(sets, np.array(as_vector))
+    left_out: list[Weights] = []
+    r_left = np.full(len(sets), math.nan)
+    if leave_one_out and len(sets) > 1:
+        for k in range(len(sets)):
+            others = sets[:k] + sets[k + 1 :]
+            w_k, _, _ = _fit(others, start, float(max_weight))
+            left_out.append(w_k)
+            r_left[k] = correlations([sets[k]], np.array([[getattr(w_k, c) for c in KEYS]]))[0, 0]
+    return WeightFit(
+        names=names,
+        start=start,
+        weights=weights,
+        improved=improved,
+        r_start=r_start,
+        r_fitted=r_fitted,
+        r_left_out=r_left,
+        left_out_weights=tuple(left_out),
+        grid_cog=grid,
+        grid_s=grid,
+        grid_mean_r=grid_r,
+        max_weight=float(max_weight),
+    )
