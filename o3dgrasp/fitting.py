@@ -16,9 +16,11 @@ Which weights are free, and why:
   ``w_ow`` is kept at its start value, and with it the gripper-selection trade-off of
   paper 4.1, which depends only on ``w_og : w_ow``.
 
-So ``w_cog`` and ``w_s`` are fitted, bounded to ``[0, max_weight]``: a deterministic
-grid search over both, polished with L-BFGS-B from the best grid points and from the
-start weights.  If nothing beats the start weights, the start weights are returned:
+So ``w_cog`` and ``w_s`` are fitted (either may be held as well), bounded to
+``[0, max_weight]``: a deterministic grid search, polished with L-BFGS-B from the best
+grid points and from the start weights.  A weight whose map is constant at the measured
+points of every set (H_s on flat parts) cannot change any correlation and keeps its start
+value rather than drifting to an arbitrary one.  If nothing beats the start weights, the start weights are returned:
 the reported mean correlation is never below theirs.
 """
 
@@ -33,10 +35,12 @@ import numpy as np
 from .errors import InvalidInputError
 from .settings import Weights
 
-__all__ = ["KEYS", "FitSet", "WeightFit", "correlations", "fit_set", "fit_weights"]
+__all__ = ["FITTABLE", "KEYS", "FitSet", "WeightFit", "correlations", "fit_set", "fit_weights"]
 
 #: Order of the weights in feature matrices: H̃_og, H̃_ow, H̃_cog, H̃_s.
 KEYS = ("og", "ow", "cog", "s")
+#: The weights fit-weights can fit (see the module docstring).
+FITTABLE = ("cog", "s")
 _GRID = 21  # grid-search steps per fitted weight
 _IMPROVED = 1e-9  # a fit must beat the start's mean r by more than this to replace it
 
@@ -154,10 +158,14 @@ class WeightFit:
         with a single set.
     left_out_weights : tuple of Weights
         Those weights, one per set (empty with a single set).
-    grid_cog, grid_s : (G,) float64
-        The grid of the search over w_cog and w_s.
-    grid_mean_r : (G, G) float64
-        Mean r over all sets at each grid point, ``[i_s, i_cog]``.
+    fitted : tuple of str
+        The weights that were fitted (of ``cog``, ``s``); the others kept their start.
+    inert : tuple of str
+        Weights asked for but held because their map is constant at every set's points.
+    grid : (G,) float64
+        The values each fitted weight took in the grid search.
+    grid_mean_r : float64 array, one (G,) axis per fitted weight
+        Mean r over all sets at each grid point, indexed in ``fitted`` order.
     max_weight : float
         Upper bound of the fitted weights.
     """
@@ -166,12 +174,13 @@ class WeightFit:
     start: Weights
     weights: Weights
     improved: bool
+    fitted: tuple[str, ...]
+    inert: tuple[str, ...]
     r_start: np.ndarray
     r_fitted: np.ndarray
     r_left_out: np.ndarray
     left_out_weights: tuple[Weights, ...]
-    grid_cog: np.ndarray
-    grid_s: np.ndarray
+    grid: np.ndarray
     grid_mean_r: np.ndarray
     max_weight: float
 
@@ -193,53 +202,59 @@ class WeightFit:
         return float(np.mean(self.r_left_out)) if len(self.left_out_weights) else math.nan
 
 
-def _vectors(start: Weights, cog: np.ndarray, s: np.ndarray) -> np.ndarray:
-    cog, s = np.broadcast_arrays(np.asarray(cog, np.float64), np.asarray(s, np.float64))
-    return np.stack(
-        [np.full(cog.shape, start.og), np.full(cog.shape, start.ow), cog, s], axis=-1
-    ).reshape(-1, 4)
+def _vectors(start: Weights, free: tuple[str, ...], thetas: np.ndarray) -> np.ndarray:
+    """Weight vectors (G, 4): the start weights with the *free* ones set from *thetas* (G, F)."""
+    thetas = np.asarray(thetas, dtype=np.float64).reshape(-1, len(free))
+    w = np.tile([getattr(start, k) for k in KEYS], (len(thetas), 1))
+    for j, key in enumerate(free):
+        w[:, KEYS.index(key)] = thetas[:, j]
+    return w
 
 
-def _mean_r(sets: Sequence[FitSet], start: Weights, theta: np.ndarray) -> float:
-    return float(correlations(sets, _vectors(start, theta[0], theta[1])).mean())
+def _mean_r(sets: Sequence[FitSet], start: Weights, free, theta) -> float:
+    return float(correlations(sets, _vectors(start, free, theta)).mean())
 
 
-def _fit(sets: Sequence[FitSet], start: Weights, max_weight: float):
-    """Best (w_cog, w_s) for *sets*: grid search, then L-BFGS-B polish; never below start."""
+def _fit(sets: Sequence[FitSet], start: Weights, free: tuple[str, ...], max_weight: float):
+    """Best values of the *free* weights: grid search, then L-BFGS-B; never below *start*."""
     from scipy.optimize import minimize
 
+    theta_start = np.array([getattr(start, k) for k in free])
+    r0 = _mean_r(sets, start, free, theta_start)
     grid = max_weight * np.linspace(0.0, 1.0, _GRID) ** 2  # finer near 0, where weights sit
-    cog, s = np.meshgrid(grid, grid)  # [i_s, i_cog]
-    mean_r = correlations(sets, _vectors(start, cog, s)).mean(axis=1).reshape(cog.shape)
-    theta0 = np.clip([start.cog, start.s], 0.0, max_weight)
-    r0 = _mean_r(sets, start, np.array([start.cog, start.s]))
-    # Stable order: best grid points first (ties by index), then the start point.
-    order = np.lexsort((np.arange(mean_r.size), -mean_r.ravel()))[:3]
-    seeds = [np.array([cog.ravel()[i], s.ravel()[i]]) for i in order] + [theta0]
-    best_theta, best_r = np.array([start.cog, start.s]), r0
+    if not free:
+        return start, False, (grid, np.array(r0))
+    mesh = np.meshgrid(*([grid] * len(free)), indexing="ij")
+    thetas = np.stack([m.ravel() for m in mesh], axis=1)
+    mean_r = correlations(sets, _vectors(start, free, thetas)).mean(axis=1)
+    # Stable order: the best grid points first (ties by index), then the start point.
+    order = np.lexsort((np.arange(len(mean_r)), -mean_r))[:3]
+    seeds = [thetas[i] for i in order] + [np.clip(theta_start, 0.0, max_weight)]
+    best_theta, best_r = theta_start, r0
     for seed in seeds:
         res = minimize(
-            lambda t: -_mean_r(sets, start, t),
+            lambda t: -_mean_r(sets, start, free, t),
             seed,
             method="L-BFGS-B",
-            bounds=[(0.0, max_weight)] * 2,
+            bounds=[(0.0, max_weight)] * len(free),
             options={"ftol": 1e-13, "gtol": 1e-10, "maxiter": 200},
         )
         for theta in (seed, np.clip(res.x, 0.0, max_weight)):
-            r = _mean_r(sets, start, theta)
+            r = _mean_r(sets, start, free, theta)
             if r > best_r + _IMPROVED:
                 best_theta, best_r = theta, r
     improved = best_r > r0 + _IMPROVED
-    weights = (
-        replace(start, cog=float(best_theta[0]), s=float(best_theta[1])) if improved else start
-    )
-    return weights, improved, (grid, mean_r)
+    weights = start
+    if improved:
+        weights = replace(start, **{k: float(v) for k, v in zip(free, best_theta, strict=True)})
+    return weights, improved, (grid, mean_r.reshape(mesh[0].shape))
 
 
 def fit_weights(
     sets: Sequence[FitSet],
     *,
     start: Weights | None = None,
+    fit: Sequence[str] = FITTABLE,
     max_weight: float = 10.0,
     leave_one_out: bool = True,
 ) -> WeightFit:
@@ -252,8 +267,12 @@ def fit_weights(
     start : Weights, optional
         Start weights, default the paper's 1.8 / 0.01 / 1.5 / 0.5; ``og`` and ``ow`` stay
         fixed (see the module docstring).
+    fit : sequence of {"cog", "s"}
+        The weights to fit; the others keep their start values.  A weight whose map is
+        constant at the points of every set (H_s on flat parts) has no effect on any
+        correlation and is held too (listed in ``WeightFit.inert``).
     max_weight : float
-        Upper bound of w_cog and w_s.
+        Upper bound of the fitted weights.
     leave_one_out : bool
         Also fit once without each set and score that set (the over-fitting check).
 
@@ -266,14 +285,24 @@ def fit_weights(
     sets = list(sets)
     if not sets:
         raise InvalidInputError("fit-weights needs at least one measurement set")
+    wanted = tuple(dict.fromkeys(fit))
+    unknown = [k for k in wanted if k not in FITTABLE]
+    if unknown:
+        raise InvalidInputError(
+            f"only {' and '.join(FITTABLE)} can be fitted, not {', '.join(unknown)}: og sets "
+            "the scale and ow is the same map as og on one view (docs/lab.md)"
+        )
     if not (isinstance(max_weight, int | float) and math.isfinite(max_weight) and max_weight > 0):
         raise InvalidInputError(f"`max_weight` must be > 0, got {max_weight!r}")
     if start.og + start.ow <= 0:
         raise InvalidInputError(
             "the start weights need og + ow > 0: they are kept fixed and set the scale"
         )
+    varies = {k: any(np.ptp(s.features[:, KEYS.index(k)]) > 1e-9 for s in sets) for k in FITTABLE}
+    free = tuple(k for k in FITTABLE if k in wanted and varies[k])
+    inert = tuple(k for k in FITTABLE if k in wanted and not varies[k])
     names = tuple(s.name for s in sets)
-    weights, improved, (grid, grid_r) = _fit(sets, start, float(max_weight))
+    weights, improved, (grid, grid_r) = _fit(sets, start, free, float(max_weight))
     as_vector = [[getattr(w, k) for k in KEYS] for w in (start, weights)]
     r_start, r_fitted = correlations(sets, np.array(as_vector))
     left_out: list[Weights] = []
@@ -281,7 +310,7 @@ def fit_weights(
     if leave_one_out and len(sets) > 1:
         for k in range(len(sets)):
             others = sets[:k] + sets[k + 1 :]
-            w_k, _, _ = _fit(others, start, float(max_weight))
+            w_k, _, _ = _fit(others, start, free, float(max_weight))
             left_out.append(w_k)
             r_left[k] = correlations([sets[k]], np.array([[getattr(w_k, c) for c in KEYS]]))[0, 0]
     return WeightFit(
@@ -289,12 +318,13 @@ def fit_weights(
         start=start,
         weights=weights,
         improved=improved,
+        fitted=free,
+        inert=inert,
         r_start=r_start,
         r_fitted=r_fitted,
         r_left_out=r_left,
         left_out_weights=tuple(left_out),
-        grid_cog=grid,
-        grid_s=grid,
+        grid=grid,
         grid_mean_r=grid_r,
         max_weight=float(max_weight),
     )

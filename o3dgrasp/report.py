@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import O3dGraspError, SourceError
+from .fitting import KEYS
 
 __all__ = [
     "check_report_dir",
@@ -231,7 +232,14 @@ def _plan(ax, display: _Display, view, *, colour: str = _PART) -> None:
 
 
 def _title(ax, text: str, sub: str = "") -> None:
-    ax.set_title(text + (f"\n{sub}" if sub else ""), fontsize=11, loc="left")
+    """A left-aligned title, its lines wrapped to the room right of the axes' left edge."""
+    import textwrap
+
+    fig = ax.figure
+    room_in = fig.get_figwidth() * (1 - ax.get_position().x0) - 0.1
+    chars = max(30, int(room_in / 0.085))  # about 0.085 in per character at 11 pt
+    lines = [textwrap.fill(t, chars) for t in (text, sub) if t]
+    ax.set_title("\n".join(lines), fontsize=11, loc="left")
 
 
 def _box_aspect(view, display: _Display) -> float:
@@ -255,13 +263,13 @@ def _single_panel(view, display: _Display, *, colorbar: bool, legend: bool):
     box_h = box_w * aspect
     if box_h > 7.0:
         box_w, box_h = 7.0 / aspect, 7.0
-    left, top = 0.85, 0.75
+    left, top = 0.85, 0.95  # room for a title of up to three lines
     right = 0.3 + (1.2 if colorbar else 0.0)
     bottom = 0.6 + (0.4 if legend else 0.0)
     fig_w = max(left + box_w + right, 7.5)  # room for the title
     fig_h = top + box_h + bottom
     fig = _figure(fig_w, fig_h, layout=None)
-    x0 = left + 0.5 * (fig_w - left - box_w - right)
+    x0 = left  # the title starts at the box's left edge and needs the width to its right
     ax = fig.add_axes((x0 / fig_w, bottom / fig_h, box_w / fig_w, box_h / fig_h))
     bar = None
     if colorbar:
@@ -318,7 +326,7 @@ def grid_png(
         ax,
         f"{part_name}: {len(d)} measurement points, {spacing:g} {units} grid",
         f"view {view.name} ({display.seen_from}), gripper {gripper.name}; "
-        "numbers = id in the CSV (the visiting order)",
+        "labels: the id in the CSV = the visiting order",
     )
     return _png(fig)
 
@@ -628,39 +636,65 @@ def fit_png(fit) -> bytes:
     left.grid(True, axis="y", color="#eeeeee")
     _title(left, "Correlation per measured set", "a drop from blue to red shows over-fitting")
 
-    g = fit.grid_cog
-    artist = right.pcolormesh(
-        _edges(g), _edges(fit.grid_s), fit.grid_mean_r, cmap="viridis", shading="flat"
-    )
-    fig.colorbar(artist, ax=right, label="mean Pearson r")
-    right.plot(
-        fit.start.cog,
-        fit.start.s,
-        marker="o",
-        markersize=9,
-        color="white",
-        markeredgecolor="black",
-        linestyle="",
-        label="start",
-    )
-    right.plot(
-        fit.weights.cog,
-        fit.weights.s,
-        marker="*",
-        markersize=14,
-        color="#f28e2b",
-        markeredgecolor="black",
-        linestyle="",
-        label="fitted",
-    )
-    right.set_xlabel("w_cog")
-    right.set_ylabel("w_s")
-    right.legend(loc="upper right", fontsize=8)
-    _title(
-        right,
-        "Mean r over the search grid",
-        f"w_og = {fit.start.og:g} and w_ow = {fit.start.ow:g} held (they set the scale)",
-    )
+    held = ", ".join(f"w_{k} = {getattr(fit.start, k):g}" for k in KEYS if k not in fit.fitted)
+    if len(fit.fitted) == 2:
+        artist = right.pcolormesh(
+            _edges(fit.grid), _edges(fit.grid), fit.grid_mean_r.T, cmap="viridis", shading="flat"
+        )
+        fig.colorbar(artist, ax=right, label="mean Pearson r")
+        start = [getattr(fit.start, k) for k in fit.fitted]
+        best = [getattr(fit.weights, k) for k in fit.fitted]
+        right.plot(
+            *start,
+            marker="o",
+            markersize=9,
+            color="white",
+            markeredgecolor="black",
+            linestyle="",
+            label="start",
+        )
+        right.plot(
+            *best,
+            marker="*",
+            markersize=14,
+            color="#f28e2b",
+            markeredgecolor="black",
+            linestyle="",
+            label="fitted",
+        )
+        right.set_xlabel(f"w_{fit.fitted[0]}")
+        right.set_ylabel(f"w_{fit.fitted[1]}")
+        right.legend(loc="upper right", fontsize=8)
+    elif len(fit.fitted) == 1:
+        key = fit.fitted[0]
+        right.plot(fit.grid, fit.grid_mean_r, color="#2e6f9e", marker=".", label="grid search")
+        right.axvline(getattr(fit.start, key), color="#888888", linestyle="--", label="start")
+        right.plot(
+            getattr(fit.weights, key),
+            fit.mean_r_fitted,
+            marker="*",
+            markersize=14,
+            color="#f28e2b",
+            markeredgecolor="black",
+            linestyle="",
+            label="fitted",
+        )
+        right.set_xlabel(f"w_{key}")
+        right.set_ylabel("mean Pearson r")
+        right.grid(True, color="#eeeeee")
+        right.legend(loc="lower right", fontsize=8)
+    else:
+        right.text(
+            0.5,
+            0.5,
+            "nothing to fit:\nevery fitted map is constant\nat the measured points",
+            ha="center",
+            va="center",
+            transform=right.transAxes,
+        )
+        right.set_axis_off()
+    inert = f"; no effect here: {', '.join('w_' + k for k in fit.inert)}" if fit.inert else ""
+    _title(right, "Mean r over the search grid", f"held: {held}{inert}")
     w = fit.weights
     fig.suptitle(
         f"fit-weights: og={w.og:g} ow={w.ow:g} cog={w.cog:.3g} s={w.s:.3g}; mean r "

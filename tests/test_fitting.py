@@ -68,7 +68,7 @@ def _sets(measured_parts, weights: Weights, *, noise: float, seed: int = 5):
 
 def test_fit_recovers_the_weights_that_made_the_pressure(measured_parts):
     fit = fitting.fit_weights(_sets(measured_parts, TRUE, noise=1.0))
-    assert fit.improved
+    assert fit.improved and fit.fitted == ("cog", "s") and fit.grid_mean_r.shape == (21, 21)
     assert fit.weights.og == TRUE.og and fit.weights.ow == TRUE.ow  # held
     assert fit.weights.cog == pytest.approx(TRUE.cog, abs=0.05)
     assert fit.weights.s == pytest.approx(TRUE.s, abs=0.15)
@@ -132,6 +132,18 @@ def test_a_failing_optimiser_falls_back_to_the_start(measured_parts, monkeypatch
     monkeypatch.setattr(fitting, "_GRID", 2)  # the grid holds only the corners
     fit = fitting.fit_weights(sets, leave_one_out=False)
     assert fit.mean_r_fitted >= fit.mean_r_start
+
+
+def test_held_and_inert_weights_keep_their_start_values(measured_parts):
+    sets = _sets(measured_parts, TRUE, noise=1.0)
+    only_s = fitting.fit_weights(sets, fit=["s"], leave_one_out=False)
+    assert only_s.fitted == ("s",) and only_s.weights.cog == 1.5 and only_s.grid_mean_r.ndim == 1
+    assert only_s.mean_r_fitted >= only_s.mean_r_start
+    # On the holed plate alone H_s is the same everywhere: w_s cannot matter there.
+    flat = fitting.fit_weights(sets[1:2], leave_one_out=False)
+    assert flat.fitted == ("cog",) and flat.inert == ("s",) and flat.weights.s == 0.5
+    with pytest.raises(InvalidInputError, match="only cog and s can be fitted, not og"):
+        fitting.fit_weights(sets, fit=["og", "s"])
 
 
 def test_bad_fit_inputs():

@@ -195,8 +195,11 @@ def test_fit_weights_end_to_end(tmp_path, capsys):
     assert main(["fit-weights", *sets, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "leave-one-part-out mean r" in printed and "use: --weights og=1.8,ow=0.01" in printed
+    assert "s: the map is the same at every measured point" in printed
     doc = json.loads(out.read_text())
-    assert doc["fitted"] == ["cog", "s"] and doc["held"] == ["og", "ow"]
+    # Both parts are flat: H_s is 1 at every point, so w_s cannot matter and is held.
+    assert doc["fitted"] == ["cog"] and doc["held"] == ["og", "ow", "s"]
+    assert doc["no_effect"] == ["s"] and doc["weights"]["s"] == 0.5
     assert doc["mean_r_fitted"] >= doc["mean_r_start"] and doc["gain"] >= 0
     assert doc["start"] == {"og": 1.8, "ow": 0.01, "cog": 1.5, "s": 0.5}
     assert [s["name"] for s in doc["sets"]] == ["hex_plate/pad_small", "rect_plate_slots/pad_small"]
@@ -253,3 +256,12 @@ def test_lab_help_imports_nothing_heavy(command):
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "[]"
+
+
+def test_missing_matplotlib_is_one_line_with_the_install_command(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    argv = ["grid", HEX, "-g", SMALL, "--out", str(tmp_path / "p.csv")]
+    assert "pip install 'o3dgrasp[report]'" in _lab_error(capsys, argv, tmp_path)
+    # Without figures the lab commands still work.
+    argv = ["-q", "evaluate", HEX, "-g", SMALL, "-m", SAMPLE, "--no-plots"]
+    assert main(argv) == 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from o3dgrasp import Settings, generate_grasps, report, shapes
+from o3dgrasp import report, shapes
 from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part
 
@@ -44,10 +44,12 @@ def test_every_view_is_drawn_unmirrored_with_the_part_axes(turn, views):
 
 
 def test_figures_are_byte_identical_between_runs():
+    from o3dgrasp import lab
+
     part = make_part(*shapes.plate_with_holes((60, 40), holes=((20, 20, 10),)), path="p.stl")
-    result = generate_grasps(part, circle_gripper(12.0), Settings())
-    a = report.grasps_png(result, result.selected, "+z")
-    b = report.grasps_png(result, result.selected, "+z")
+    view = next(v for v in project_part(part) if v.name == "+z")
+    grid = lab.grid_points(view, spacing_mm=10.0)
+    a, b = (report.grid_png(view, grid, part_name="p", gripper=circle_gripper(12.0)) for _ in "ab")
     assert a == b and a.startswith(b"\x89PNG")
     assert b"matplotlib" not in a  # no software stamp in the metadata
 

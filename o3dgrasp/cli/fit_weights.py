@@ -44,6 +44,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="start weights (default the paper's og=1.8,ow=0.01,cog=1.5,s=0.5)",
     )
     p.add_argument(
+        "--fit",
+        default="cog,s",
+        metavar="cog,s",
+        help="the weights to fit, of cog and s (default both; the others keep --start)",
+    )
+    p.add_argument(
         "--max-weight",
         type=float,
         default=10.0,
@@ -105,7 +111,12 @@ def run(args: argparse.Namespace) -> int:
         sets = [
             type(s)(f"{s.name}#{i}", s.features, s.pressure) for i, s in enumerate(sets, start=1)
         ]
-    fit = fit_weights(sets, start=start, max_weight=args.max_weight)
+    fit = fit_weights(
+        sets,
+        start=start,
+        fit=[k.strip() for k in args.fit.split(",") if k.strip()],
+        max_weight=args.max_weight,
+    )
 
     document = _document(fit, triples)
     picture = None
@@ -135,8 +146,9 @@ def _document(fit, triples) -> dict:
     return _clean(
         {
             "objective": "mean Pearson r of H_c with the mean pressure over the sets",
-            "fitted": ["cog", "s"],
-            "held": ["og", "ow"],
+            "fitted": list(fit.fitted),
+            "held": [k for k in ("og", "ow", "cog", "s") if k not in fit.fitted],
+            "no_effect": list(fit.inert),
             "max_weight": fit.max_weight,
             "start": fit.start.as_dict(),
             "weights": fit.weights.as_dict(),
@@ -175,6 +187,13 @@ def _print(fit, view: str) -> None:
         ("fitted", fit.weights, fit.mean_r_fitted),
     ):
         print(f"{label:<18} {w.og:6.3g} {w.ow:6.3g} {w.cog:7.3f} {w.s:7.3f}  {r:7.3f}")
+    held = [k for k in ("og", "ow", "cog", "s") if k not in fit.fitted]
+    print(f"fitted: {', '.join(fit.fitted) or 'nothing'}; held at the start: {', '.join(held)}")
+    if fit.inert:
+        print(
+            f"  ({', '.join(fit.inert)}: the map is the same at every measured point, "
+            "so its weight cannot change a correlation)"
+        )
     if fit.improved:
         print(f"gain over the start weights: {fit.gain:+.3f} mean r")
     else:
