@@ -135,7 +135,7 @@ def grid_points(
     directions and centred on the part's extent, with as many points per direction as
     fit at least half a spacing inside it.  A point is on material when the pixel
     containing it is on the part (``view.mask``).  The points are ordered row by row,
-    alternating direction (the shortest path for a linear-axis rig).
+    alternating direction (a short path for a linear-axis rig).
 
     Parameters
     ----------
@@ -840,7 +840,6 @@ def format_table(rows: Sequence[dict], fmt: str = "text") -> str:
     average = average_row(rows)
     if fmt == "json":
         doc = {
-            "columns_doc": "docs/lab.md",
             "rows": [{k: _json_value(v) for k, v in r.items()} for r in rows],
             "average": {k: _json_value(v) for k, v in average.items() if k not in ("part",)},
         }
