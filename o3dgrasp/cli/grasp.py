@@ -152,6 +152,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         const="rerun+http://127.0.0.1:9876/proxy",
         metavar="URL",
         help="stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy)",
+)
+    p.add_argument(
+        "--report",
+        metavar="DIR",
+        help="write PNGs of the selected gripper's heatmaps and ranked grasps per kept view",
     )
     p.set_defaults(run=run)
 
@@ -189,6 +194,10 @@ def run(args: argparse.Namespace) -> int:
         from ..recording import check_viewer_url
 
         check_viewer_url(args.connect)
+    if args.report:
+        from ..report import check_report_dir
+
+        check_report_dir(args.report)
     grippers = [load_gripper(g) for g in args.gripper]
     names = [g.name for g in grippers]
     if len(set(names)) != len(names):
@@ -204,12 +213,23 @@ def run(args: argparse.Namespace) -> int:
     else:
         result = generate_grasps(part, grippers, settings)
     document = result_to_dict(result)
+    pictures = {}
+    if args.report:
+        from ..report import report_pngs
+
+        pictures = report_pngs(result)  # drawn before anything is written
     if args.out:
         write_json(args.out, document)
+    if args.report:
+        from ..report import write_report
+
+        write_report(args.report, pictures)
     if not args.quiet:
         print_summary(document, show=args.show, out=args.out)
         if args.rrd:
             print(f"wrote {args.rrd}; look at every step with: {_viewer()} {args.rrd}")
+        if args.report:
+            print(f"wrote {len(pictures)} PNGs to {args.report}")
     return 0
 
 
