@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +46,9 @@ class Part:
     center_of_gravity_mm : (3,) float64
         Centre of mass of the uniform solid (closed mesh) or area-weighted surface
         centroid (open mesh), object frame, mm.
+    seen_from : (3,) float64 or None
+        For a one-sided scan: unit vector, object frame, from the part towards the
+        sensor; only the view facing it is used.  None for a CAD mesh.
     """
 
     path: str
@@ -54,6 +59,7 @@ class Part:
     volume_mm3: float | None
     area_mm2: float
     center_of_gravity_mm: np.ndarray
+    seen_from: np.ndarray | None = None
 
     @property
     def mm_per_unit(self) -> float:
@@ -110,12 +116,18 @@ def is_closed(triangles: np.ndarray) -> bool:
 
 
 def make_part(
-    vertices: np.ndarray, triangles: np.ndarray, *, path: str = "<memory>", units: str = "mm"
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    *,
+    path: str = "<memory>",
+    units: str = "mm",
+    seen_from: np.ndarray | None = None,
 ) -> Part:
     """Check a raw mesh and build a :class:`Part` (vertices scaled from *units* to mm).
 
     Duplicate vertices are merged (STL stores every triangle corner separately) and
-    degenerate triangles dropped.
+    degenerate triangles dropped.  *seen_from* marks a one-sided scan (see
+    :attr:`Part.seen_from`).
 
     Raises
     ------
@@ -163,19 +175,49 @@ def make_part(
             path,
             extent,
         )
-    return Part(path, units, vertices_mm, triangles, closed, volume, area, cog)
+    return Part(
+        path, units, vertices_mm, triangles, closed, volume, area, cog, _direction(seen_from)
+    )
 
 
-def load_part(path: str | os.PathLike[str], *, units: str = "mm") -> Part:
-    """Load a part mesh file (STL, OBJ, PLY, OFF, GLB/GLTF).
+def _direction(seen_from) -> np.ndarray | None:
+    if seen_from is None:
+        return None
+    d = np.asarray(seen_from, dtype=np.float64).reshape(-1)
+    norm = float(np.linalg.norm(d)) if d.shape == (3,) else 0.0
+    if not (np.isfinite(norm) and norm > 0):
+        raise InvalidInputError(f"`seen_from` must be a non-zero 3-vector, got {seen_from!r}")
+    return d / norm
+
+
+def load_part(
+    path: str | os.PathLike[str],
+    *,
+    units: str = "mm",
+    source: str | None = None,
+    pixel_size_mm: float = 1.0,
+    options: Mapping[str, Any] | None = None,
+) -> Part:
+    """Load a part from a mesh (STL, OBJ, PLY, OFF, GLB/GLTF), a scan, or a plugin's format.
+
+    The file is read by a geometry source (:mod:`o3dgrasp.sources`): the one named by
+    *source*, or else the first installed source that accepts the file by its content
+    (a PLY with faces is a mesh, one without faces a point cloud).
 
     Parameters
     ----------
     path : path-like
-        The mesh file.
+        The part file.
     units : {"mm", "m", "in"}
         The file's length unit; everything inside works in mm and results are reported
         back in this unit.
+    source : str, optional
+        Name of the source to read it with (``o3dgrasp sources`` lists them).
+    pixel_size_mm : float
+        The pixel size the part will be projected at; a point cloud is resolved at it
+        (pass the same value as ``Settings.pixel_size_mm``).  Meshes ignore it.
+    options : mapping, optional
+        Source-specific options, e.g. ``{"sensor": "-z"}`` for a point cloud.
 
     Returns
     -------
@@ -185,12 +227,27 @@ def load_part(path: str | os.PathLike[str], *, units: str = "mm") -> Part:
     --------
     >>> part = load_part("samples/parts/plate_holes.stl")  # doctest: +SKIP
     >>> part.center_of_gravity_mm  # doctest: +SKIP
+    >>> scan = load_part("scan.ply", pixel_size_mm=0.5, options={"sensor": "+z"})  # doctest: +SKIP
     """
-    from .sources.mesh import read_mesh
+    from .settings import _positive
+    from .sources import LoadOptions, read_geometry
 
     if units not in UNITS_TO_MM:
         raise InvalidInputError(
             f"unknown units {units!r} (expected one of {', '.join(UNITS_TO_MM)})"
         )
-    vertices, triangles = read_mesh(path)
-    return make_part(vertices, triangles, path=str(path), units=units)
+    load_options = LoadOptions(
+        units=units,
+        pixel_size_mm=_positive("pixel_size_mm", pixel_size_mm),
+        params=options or {},
+    )
+    name, geometry = read_geometry(path, load_options, source=source)
+    if geometry.summary:
+        logger.info("%s: read by the %r source: %s", path, name, geometry.summary)
+    return make_part(
+        geometry.vertices,
+        geometry.triangles,
+        path=str(path),
+        units=geometry.units,
+        seen_from=geometry.seen_from,
+    )

@@ -92,7 +92,12 @@ def view_frame(part: Part, views: str = "principal") -> np.ndarray:
     """``object_from_frame`` of the frame the six views are taken in (4, 4), mm."""
     if views == "world":
         return world_frame(part.center_of_gravity_mm)
-    return principal_frame(part.vertices_mm, part.triangles, part.center_of_gravity_mm)
+    frame = principal_frame(part.vertices_mm, part.triangles, part.center_of_gravity_mm)
+    if part.seen_from is not None and frame[:3, 2] @ part.seen_from < 0:
+        # A one-sided scan is a sheet with no thickness, so the centre of gravity cannot
+        # tell its sides apart: the sensor's side is the top (+z), turned about x.
+        frame[:3, 1:3] *= -1.0
+    return frame
 
 
 def project_part(
@@ -173,7 +178,10 @@ def project_part(
                 normals=normals,
             )
         )
-    return tuple(_apply_view_rule(result, min_view_fraction))
+    result = _apply_view_rule(result, min_view_fraction)
+    if part.seen_from is not None:
+        result = _apply_seen_rule(result, part.seen_from)
+    return tuple(result)
 
 
 def _extent(lo: np.ndarray, hi: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -194,5 +202,25 @@ def _apply_view_rule(views: list[View], min_fraction: float) -> list[View]:
         if largest == 0 or v.valid_pixels < min_fraction * largest:
             reason = f"{v.valid_pixels} valid pixels < {min_fraction:.0%} of the largest view's {largest}"
             v = replace(v, kept=False, reason=reason)
+        out.append(v)
+    return out
+
+
+def _apply_seen_rule(views: list[View], seen_from: np.ndarray) -> list[View]:
+    """Keep only the view that looks at a one-sided scan from its sensor's side.
+
+    The other views show the back of the scanned skin or walls inferred between its
+    steps, never surfaces the sensor saw, so grasps there would be guesses.
+    """
+    facing = [float(-v.direction @ seen_from) for v in views]
+    best = int(np.argmax(facing))
+    out = []
+    for i, v in enumerate(views):
+        if i != best and v.kept:
+            v = replace(
+                v,
+                kept=False,
+                reason=f"not seen by the one-sided scan (seen from {views[best].name})",
+            )
         out.append(v)
     return out

@@ -114,10 +114,10 @@ def _bad(tmp_path, name, content: bytes | str):
         ("garbage.stl", b"this is not an stl file at all\n" * 3, SourceError, "cannot read"),
         ("garbage.ply", b"ply\nformat nonsense\n", SourceError, "cannot read"),
         ("garbage.obj", b"\x00\x01\x02 binary junk", SourceError, "cannot read"),
-        ("points.ply", PLY_POINTS, SourceError, "no triangles"),
+        ("points.ply", PLY_POINTS, InvalidInputError, "a PLY without faces is read as a point"),
         ("nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", InvalidInputError, "NaN or infinite"),
         ("flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", InvalidInputError, "zero area"),
-        ("part.step", "ISO-10303-21;", SourceError, "unsupported mesh format"),
+        ("part.step", "ISO-10303-21;", SourceError, "unsupported format"),
     ],
 )
 def test_bad_meshes_raise_clear_errors_and_print_nothing(

@@ -13,11 +13,11 @@ import sys
 
 from .. import __version__
 from ..errors import O3dGraspError
-from . import grasp
+from . import grasp, sources
 
 __all__ = ["build_parser", "main"]
 
-COMMANDS = (grasp,)
+COMMANDS = (grasp, sources)
 
 
 class _OneLine(logging.Formatter):

@@ -23,6 +23,13 @@ def _grid(text: str) -> tuple[float, float]:
     return values
 
 
+def _key_value(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), value.strip()
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "grasp",
@@ -38,7 +45,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "--out grasps.json"
         ),
     )
-    p.add_argument("part", metavar="PART", help="part mesh: STL, OBJ, PLY, OFF, GLB or GLTF")
+    p.add_argument(
+        "part",
+        metavar="PART",
+        help="part file: a mesh (STL, OBJ, PLY, OFF, GLB, GLTF), a one-sided scan "
+        "(PLY without faces, PCD, XYZ, PTS, NPY) or a plugin's format",
+    )
     p.add_argument(
         "--gripper",
         "-g",
@@ -53,6 +65,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=("mm", "m", "in"),
         default="mm",
         help="the part file's length unit (default mm)",
+    )
+    p.add_argument(
+        "--source",
+        metavar="NAME",
+        help="read PART with this geometry source (default: the first that accepts the "
+        "file; 'o3dgrasp sources' lists them)",
+    )
+    p.add_argument(
+        "--source-option",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        type=_key_value,
+        help="option for the geometry source, e.g. sensor=-z for a scan (repeatable)",
     )
     p.add_argument(
         "--pixel-size",
@@ -133,7 +159,16 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInputError(
             f"two grippers share a name ({', '.join(names)}); names must be unique"
         )
-    part = load_part(args.part, units=args.units)
+    options = dict(args.source_option)
+    if len(options) != len(args.source_option):
+        raise InvalidInputError("--source-option: a key is given twice")
+    part = load_part(
+        args.part,
+        units=args.units,
+        source=args.source,
+        pixel_size_mm=settings.pixel_size_mm,
+        options=options,
+    )
     result = generate_grasps(part, grippers, settings)
     document = result_to_dict(result)
     if args.out:

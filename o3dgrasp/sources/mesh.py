@@ -1,7 +1,8 @@
 """The mesh source: STL, OBJ, PLY, OFF, GLB/GLTF triangle meshes read through Open3D.
 
 Returns the raw vertices and triangles in the file's own frame and units; checking and
-conversion to millimetres happen in :mod:`o3dgrasp.part`.
+conversion to millimetres happen in :mod:`o3dgrasp.part`.  Registered as the ``mesh``
+entry point of ``o3dgrasp.sources`` (:class:`MeshSource`).
 """
 
 from __future__ import annotations
@@ -12,9 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from .._open3d import captured_native_output, import_open3d
-from ..errors import SourceError
+from ..errors import InvalidInputError, SourceError
+from . import Geometry, LoadOptions
+from .headers import ply_elements
 
-__all__ = ["MESH_SUFFIXES", "read_mesh"]
+__all__ = ["MESH_SUFFIXES", "MeshSource", "read_mesh"]
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
 # Open3D's legacy reader drops OBJ quads ("Skipping non-triangle primitive") and cannot
@@ -84,6 +87,32 @@ def read_mesh(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
     if triangles is None or len(triangles) == 0:
         raise SourceError(f"{p}: the mesh has no triangles ({len(vertices)} vertices only)")
     return np.asarray(vertices, dtype=np.float64), np.asarray(triangles, dtype=np.int64)
+
+
+class MeshSource:
+    """Triangle meshes (STL, OBJ, PLY with faces, OFF, GLB/GLTF) read through Open3D."""
+
+    description = "triangle meshes: STL, OBJ, PLY with faces, OFF, GLB/GLTF (Open3D)"
+    suffixes = MESH_SUFFIXES
+
+    def accepts(self, path: Path) -> bool:
+        suffix = path.suffix.lower()
+        if suffix not in MESH_SUFFIXES:
+            return False
+        if suffix == ".ply":
+            # A PLY whose header parses but lists no faces is a point cloud; one that
+            # does not parse stays here, so the user hears why it cannot be read.
+            elements = ply_elements(path)
+            return elements is None or elements.get("face", 0) > 0
+        return True
+
+    def load(self, path: Path, options: LoadOptions) -> Geometry:
+        if options.params:
+            raise InvalidInputError(
+                f"the mesh source takes no options, got {', '.join(sorted(options.params))}"
+            )
+        vertices, triangles = read_mesh(path)
+        return Geometry(vertices, triangles, options.units)
 
 
 def _open3d_reason(messages: list[str]) -> str:

@@ -1,0 +1,412 @@
+"""Synthetic one-sided scans of a mesh, and how a scan's grasps agree with the CAD's.
+
+For tests and ``tools/scan_agreement.py``: :func:`synthetic_scan` samples what an
+orthographic sensor sees of a part (random rays from the sensor's side, first hits
+only), adds Gaussian noise along the surface normal and uniform outliers;
+:func:`compare_runs` measures the agreement figures of docs/plugins.md between the
+pipeline's results on the CAD part and on its scan.  Millimetres, object frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Agreement",
+    "cad_run_like",
+    "compare_motion",
+    "compare_runs",
+    "synthetic_scan",
+    "top_only_views",
+    "top_view",
+    "write_cloud",
+]
+
+
+def synthetic_scan(
+    vertices_mm: np.ndarray,
+    triangles: np.ndarray,
+    *,
+    towards_sensor=(0.0, 0.0, 1.0),
+    points_per_mm2: float = 1.0,
+    noise_mm: float = 0.3,
+    outlier_fraction: float = 0.01,
+    outlier_margin_mm: float = 10.0,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points an orthographic sensor on the *towards_sensor* side sees of a mesh.
+
+    Rays start at uniformly random positions over the part's outline seen from the
+    sensor (*points_per_mm2* per mm² of that outline) and keep their first hit; each
+    hit moves along its surface normal by N(0, *noise_mm*).  Then *outlier_fraction* of
+    the returned points are outliers, uniform in the hits' bounding box grown by
+    *outlier_margin_mm*.  The order is shuffled.
+
+    Returns
+    -------
+    points : (N, 3) float64
+    normals : (N, 3) float64
+        Unit normals facing the sensor (the true face normal; random for outliers).
+    """
+    from ._open3d import import_open3d
+
+    o3d = import_open3d()
+    rng = np.random.default_rng(seed)
+    v = np.asarray(vertices_mm, dtype=np.float64)
+    t = np.asarray(towards_sensor, dtype=np.float64)
+    t = t / np.linalg.norm(t)
+    helper = np.eye(3)[int(np.argmin(np.abs(t)))]
+    e1 = np.cross(helper, t)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(t, e1)
+    local = v @ np.stack([e1, e2, t], axis=1)
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    n_rays = round(points_per_mm2 * (hi[0] - lo[0]) * (hi[1] - lo[1]))
+    uv = rng.uniform(lo[:2], hi[:2], size=(n_rays, 2))
+    origins = uv[:, :1] * e1 + uv[:, 1:] * e2 + (hi[2] + 1.0) * t
+    rays = np.concatenate([origins, np.broadcast_to(-t, origins.shape)], axis=1)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(v.astype(np.float32), np.asarray(triangles).astype(np.uint32))
+    hit = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+    t_hit = hit["t_hit"].numpy().astype(np.float64)
+    ok = np.isfinite(t_hit)
+    normals = hit["primitive_normals"].numpy().astype(np.float64)[ok]
+    normals = np.where((normals @ t)[:, None] < 0, -normals, normals)
+    points = origins[ok] - t_hit[ok, None] * t
+    points += rng.normal(0.0, noise_mm, size=len(points))[:, None] * normals
+    n_out = round(outlier_fraction * len(points) / max(1.0 - outlier_fraction, 1e-9))
+    box_lo = points.min(axis=0) - outlier_margin_mm
+    box_hi = points.max(axis=0) + outlier_margin_mm
+    outliers = rng.uniform(box_lo, box_hi, size=(n_out, 3))
+    out_normals = rng.normal(size=(n_out, 3))
+    out_normals /= np.linalg.norm(out_normals, axis=1, keepdims=True)
+    out_normals = np.where((out_normals @ t)[:, None] < 0, -out_normals, out_normals)
+    order = rng.permutation(len(points) + n_out)
+    return (
+        np.concatenate([points, outliers])[order],
+        np.concatenate([normals, out_normals])[order],
+    )
+
+
+def write_cloud(path, points: np.ndarray, normals: np.ndarray | None = None) -> str:
+    """Write a point cloud with Open3D (format from the suffix; ``.npy`` with NumPy)."""
+    path = str(path)
+    if path.lower().endswith(".npy"):
+        np.save(path, np.asarray(points, dtype=np.float64))
+        return path
+    from ._open3d import import_open3d
+
+    o3d = import_open3d()
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+    if normals is not None:
+        cloud.normals = o3d.utility.Vector3dVector(np.asarray(normals, np.float64))
+    if not o3d.io.write_point_cloud(path, cloud):
+        raise OSError(f"{path}: could not write the point cloud")
+    return path
+
+
+@dataclass(frozen=True, slots=True)
+class Agreement:
+    """How one gripper's results on a scan agree with those on the CAD part.
+
+    Attributes
+    ----------
+    gripper : str
+    position_mm : float
+        Over the scan's top grasps, the largest distance to the nearest CAD grasp
+        position whose approach is within ``angle_limit_deg`` (inf if none is).  CAD
+        grasp positions are every pixel the CAD run rates as good as its pick in that
+        grid cell (within ``tie``), and their half-turn images on a part that looks the
+        same turned half a turn about its top axis (see :func:`compare_runs`).
+    angle_deg : float
+        Over the same grasps, the largest approach angle to that CAD position.
+    strict_position_mm, strict_angle_deg : float
+        The same against the CAD run's own grasps only.
+    og_rms, combined_rms : float
+        RMS difference of H_og and of H_c between the CAD's and the scan's top views,
+        over the CAD's top-view part pixels.
+    holes : int
+        Holes (enclosed empty regions) in the CAD's top-view mask.
+    holes_open : int
+        Of those, holes whose inside (more than two pixels from the hole's edge) is empty
+        in the scan's mask.
+    hole_open_fraction : float
+        Smallest fraction of a CAD hole's pixels that are empty in the scan's mask.
+    """
+
+    gripper: str
+    position_mm: float
+    angle_deg: float
+    strict_position_mm: float
+    strict_angle_deg: float
+    og_rms: float
+    combined_rms: float
+    holes: int
+    holes_open: int
+    hole_open_fraction: float
+
+
+def top_view(result, towards_sensor) -> int:
+    """Index of the kept view whose viewer sits on the *towards_sensor* side."""
+    t = np.asarray(towards_sensor, dtype=np.float64)
+    scores = [float(-v.direction @ t) if v.kept else -np.inf for v in result.views]
+    return int(np.argmax(scores))
+
+
+def top_only_views(part, settings, *, towards_sensor=(0.0, 0.0, 1.0)):
+    """The part's projections with only the view from the sensor's side kept.
+
+    Pass them to :func:`~o3dgrasp.pipeline.generate_grasps` (``views=``) to run the CAD
+    part as a one-sided scan sees it: its heatmaps are then normalised over the same
+    view as the scan's, and its grasps come from that view only (like with like).
+    """
+    from dataclasses import replace
+
+    from .projection import project_part
+
+    views = project_part(
+        part,
+        pixel_size_mm=settings.pixel_size_mm,
+        views=settings.views,
+        min_view_fraction=settings.min_view_fraction,
+    )
+    t = np.asarray(towards_sensor, dtype=np.float64)
+    best = int(np.argmax([float(-v.direction @ t) for v in views]))
+    return tuple(
+        v if i == best else replace(v, kept=False, reason="compared with a one-sided scan")
+        for i, v in enumerate(views)
+    )
+
+
+def cad_run_like(scan, cad_part, grippers, settings, *, towards_sensor=(0.0, 0.0, 1.0)):
+    """The CAD part's run to compare a scan's run with: same view, same frame.
+
+    The CAD part is run with only its view from the sensor's side (:func:`top_only_views`),
+    so both runs normalise their heatmaps over the same view.  Where the CAD part's
+    frame is a tie (a part as heavy on either side of its middle, whose in-plane axes'
+    signs the pipeline takes from the file's axes), the scan's noise may break the tie
+    the other way, turning its frame half a turn about the top axis; the image grid and
+    the grasp grid then start from the other corner.  So the CAD part is also run turned
+    half a turn (results mapped back), and the run whose frame matches the scan's is
+    returned.
+    """
+    from .part import make_part
+    from .pipeline import generate_grasps
+    from .projection import view_frame
+
+    scan_x = view_frame(scan.part, scan.settings.views)[:3, 0]
+    frame = view_frame(cad_part, settings.views)
+    turn = frame @ np.diag([-1.0, -1.0, 1.0, 1.0]) @ np.linalg.inv(frame)
+    t = np.asarray(towards_sensor, dtype=np.float64)
+    best = None
+    for motion in (np.eye(4), turn):
+        moved = cad_part.vertices_mm @ motion[:3, :3].T + motion[:3, 3]
+        part = make_part(moved, cad_part.triangles, path=cad_part.path)
+        views = top_only_views(part, settings, towards_sensor=motion[:3, :3] @ t)
+        back = np.linalg.inv(motion)
+        result = _moved_result(
+            generate_grasps(part, grippers, settings, views=views), back, cad_part
+        )
+        x = back[:3, :3] @ view_frame(part, settings.views)[:3, 0]
+        if best is None or float(x @ scan_x) > best[0] + 1e-9:
+            best = (float(x @ scan_x), result)
+    return best[1]
+
+
+def _moved_result(result, motion: np.ndarray, part):
+    """*result* with every pose, view and normal moved by the rigid *motion* (4 x 4)."""
+    from dataclasses import replace
+
+    r = motion[:3, :3]
+    views = tuple(
+        replace(
+            v,
+            object_from_pixel=motion @ v.object_from_pixel,
+            direction=r @ v.direction,
+            normals=(v.normals.astype(np.float64) @ r.T).astype(np.float32),
+        )
+        for v in result.views
+    )
+    grippers = tuple(
+        replace(
+            g,
+            grasps=tuple(replace(q, object_from_tcp=motion @ q.object_from_tcp) for q in g.grasps),
+        )
+        for g in result.grippers
+    )
+    return replace(result, part=part, views=views, grippers=grippers)
+
+
+def compare_runs(
+    cad,
+    scan,
+    *,
+    towards_sensor=(0.0, 0.0, 1.0),
+    top: int = 5,
+    angle_limit_deg: float = 3.0,
+    tie: float = 0.01,
+) -> list[Agreement]:
+    """Agreement of a scan's :class:`~o3dgrasp.pipeline.GraspResult` with the CAD's.
+
+    Both runs must use the same grippers and settings (grippers are matched by name);
+    get the CAD run from :func:`cad_run_like` to compare like with like.
+
+    A grasp is the best pixel of its grid cell, and that best is often a tie: on a ring
+    around a central hole, or along an edge, many pixels score the same within a
+    rounding.  The CAD's pick among them is arbitrary, so every pixel of the cell
+    scoring within *tie* (of H_c, whose maximum is the sum of the weights) of the
+    cell's best counts as a CAD grasp position.
+    """
+    cad_top, scan_top = top_view(cad, towards_sensor), top_view(scan, towards_sensor)
+    cad_view, scan_view = cad.views[cad_top], scan.views[scan_top]
+    rows, cols = np.nonzero(cad_view.mask)
+    _, sr, sc = _lookup(cad_view, scan_view, rows, cols)
+    holes, opened, fraction = _holes(cad_view, scan_view)
+    by_name = {g.gripper.name: g for g in scan.grippers}
+    out = []
+    for cad_g in cad.grippers:
+        scan_g = by_name[cad_g.gripper.name]
+        cad_maps = _maps_of(cad_g, cad_view.name)
+        scan_maps = _maps_of(scan_g, scan_view.name)
+        diffs = {}
+        for attr in ("overlap_gripper", "combined"):
+            a = np.asarray(getattr(cad_maps, attr), dtype=np.float64)[rows, cols]
+            b = np.asarray(getattr(scan_maps, attr), dtype=np.float64)[sr, sc]
+            diffs[attr] = float(np.sqrt(np.mean((a - b) ** 2))) if len(a) else 0.0
+        chosen = scan_g.grasps[:top]
+        strict = _grasp_match(
+            np.array([g.position_mm for g in cad_g.grasps]).reshape(-1, 3),
+            np.array([g.approach for g in cad_g.grasps]).reshape(-1, 3),
+            chosen,
+            angle_limit_deg,
+        )
+        positions, approaches = _equivalent_positions(cad, cad_view, cad_maps, tie)
+        loose = _grasp_match(positions, approaches, chosen, angle_limit_deg)
+        out.append(
+            Agreement(
+                cad_g.gripper.name,
+                *loose,
+                *strict,
+                diffs["overlap_gripper"],
+                diffs["combined"],
+                holes,
+                opened,
+                fraction,
+            )
+        )
+    return out
+
+
+def _equivalent_positions(cad, view, maps, tie: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and approaches of the pixels as good as their grid cell's best (within *tie*)."""
+    px = cad.settings.pixel_size_mm
+    g_w, g_h = cad.settings.grid_mm
+    rows, cols = np.nonzero(maps.candidates)
+    if len(rows) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    # The cells of grasps.cell_maxima: the grid starts at the view's pixel-frame origin.
+    cell_x = np.floor((cols + 0.5) * px / g_w).astype(np.int64)
+    cell_y = np.floor((rows + 0.5) * px / g_h).astype(np.int64)
+    cell = cell_y * (int(cell_x.max()) + 1) + cell_x
+    score = maps.combined[rows, cols]
+    best = np.full(int(cell.max()) + 1, -np.inf)
+    np.maximum.at(best, cell, score)
+    good = score >= best[cell] - tie
+    positions = view.pixel_to_object(rows[good], cols[good])
+    approaches = -view.normals[rows[good], cols[good]].astype(np.float64)
+    return positions, approaches
+
+
+def compare_motion(
+    base, moved, motion: np.ndarray, *, top: int | None = None
+) -> tuple[float, float]:
+    """Largest position (mm) and approach (deg) change of grasps under a rigid motion.
+
+    Each grasp of the moved run is matched to the base run's grasp of the same rank,
+    moved by *motion* (4 x 4); over every gripper, the first *top* ranks (all if None).
+    """
+    worst_p, worst_a = 0.0, 0.0
+    by_name = {g.gripper.name: g for g in moved.grippers}
+    for g in base.grippers:
+        m = by_name[g.gripper.name]
+        if len(m.grasps) != len(g.grasps):
+            return float("inf"), float("inf")
+        for a, b in list(zip(g.grasps, m.grasps, strict=True))[:top]:
+            expected = motion @ a.object_from_tcp
+            worst_p = max(worst_p, float(np.linalg.norm(expected[:3, 3] - b.position_mm)))
+            cos = float(np.clip(expected[:3, 2] @ b.approach, -1.0, 1.0))
+            worst_a = max(worst_a, float(np.degrees(np.arccos(cos))))
+    return worst_p, worst_a
+
+
+def _maps_of(gripper_result, view_name: str):
+    return next(m for m in gripper_result.heatmaps if m.view == view_name)
+
+
+def _lookup(cad_view, scan_view, rows: np.ndarray, cols: np.ndarray):
+    """Scan-view pixels under CAD-view pixels (the same object point).
+
+    Returns ``inside`` (the point falls in the scan's image) and the scan pixel's row
+    and column for every point, clamped to the image: beyond it, the nearest pixel of
+    the scan's image stands in for the heatmaps' values there.
+    """
+    points = cad_view.pixel_to_object(rows, cols)
+    flat = ~np.isfinite(points).all(axis=1)
+    if flat.any():  # off the CAD's part (holes): take the part's median height
+        height = np.nanmedian(cad_view.height_mm)
+        h = np.where(
+            np.isnan(cad_view.height_mm[rows, cols]), height, cad_view.height_mm[rows, cols]
+        )
+        px = cad_view.pixel_size_mm
+        local = np.stack([(cols + 0.5) * px, (rows + 0.5) * px, h], axis=-1)
+        r, t = cad_view.object_from_pixel[:3, :3], cad_view.object_from_pixel[:3, 3]
+        points = local @ r.T + t
+    xy = scan_view.object_to_pixel_xy(points)
+    sc = np.floor(xy[:, 0] / scan_view.pixel_size_mm).astype(np.int64)
+    sr = np.floor(xy[:, 1] / scan_view.pixel_size_mm).astype(np.int64)
+    h, w = scan_view.shape
+    inside = (sr >= 0) & (sr < h) & (sc >= 0) & (sc < w)
+    return inside, np.clip(sr, 0, h - 1), np.clip(sc, 0, w - 1)
+
+
+def _holes(cad_view, scan_view) -> tuple[int, int, float]:
+    import cv2
+
+    empty = (~cad_view.mask).astype(np.uint8)
+    n, labels = cv2.connectedComponents(empty, connectivity=4)
+    border = set(np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])))
+    holes = [k for k in range(1, n) if k not in border]
+    opened, fraction = 0, 1.0
+    kernel = np.ones((3, 3), np.uint8)
+    for k in holes:
+        region = labels == k
+        rows, cols = np.nonzero(region)
+        inside, sr, sc = _lookup(cad_view, scan_view, rows, cols)
+        scan_empty = ~inside | ~scan_view.mask[sr, sc]
+        fraction = min(fraction, float(scan_empty.mean()))
+        # The hole's inside, more than two pixels from its edge: the scan's outline is
+        # only good to about a point spacing (here a pixel) either way.
+        interior = cv2.erode(region.astype(np.uint8), kernel, iterations=2) > 0
+        keep = interior[rows, cols]
+        opened += int(scan_empty[keep].all())
+    return len(holes), opened, fraction
+
+
+def _grasp_match(
+    positions: np.ndarray, approaches: np.ndarray, scan_grasps, angle_limit_deg: float
+) -> tuple[float, float]:
+    if not scan_grasps:
+        return 0.0, 0.0
+    if not len(positions):
+        return float("inf"), float("inf")
+    worst_p, worst_a = 0.0, 0.0
+    for g in scan_grasps:
+        angle = np.degrees(np.arccos(np.clip(approaches @ g.approach, -1.0, 1.0)))
+        dist = np.linalg.norm(positions - g.position_mm, axis=1)
+        dist = np.where(angle <= angle_limit_deg, dist, np.inf)
+        k = int(np.argmin(dist))
+        worst_p = max(worst_p, float(dist[k]))
+        worst_a = max(worst_a, float(angle[k]) if np.isfinite(dist[k]) else float("inf"))
+    return worst_p, worst_a

@@ -1,0 +1,240 @@
+"""The point-cloud source: readers, bad scans, the height-field mesh, one-sided views."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from o3dgrasp import InvalidInputError, Settings, SourceError, generate_grasps, load_part, shapes
+from o3dgrasp.projection import project_part, view_frame
+from o3dgrasp.scansim import synthetic_scan, write_cloud
+from o3dgrasp.sources import heightfield as hf
+from o3dgrasp.sources.pointcloud import point_spacing_mm, points_to_geometry, read_points
+
+from .conftest import circle_gripper
+
+PLATE = shapes.plate_with_holes((60.0, 40.0), holes=((20.0, 20.0, 12.0),))
+
+
+@pytest.fixture(scope="module")
+def plate_scan():
+    """A 60 x 40 x 2 plate with one 12 mm hole, scanned from +z (about 2 400 points)."""
+    return synthetic_scan(*PLATE, seed=7)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".pcd", ".xyz", ".xyzn", ".pts", ".npy", ".XYZ"])
+def test_formats_round_trip(tmp_path, suffix):
+    points = np.random.default_rng(1).uniform(-50, 50, size=(200, 3)).round(4)
+    path = tmp_path / f"scan{suffix}"
+    if suffix == ".pts":
+        body = "\n".join(f"{x} {y} {z} 0 10 20 30" for x, y, z in points)
+        path.write_text(f"{len(points)}\n{body}\n")
+    elif suffix == ".xyzn":
+        path.write_text("\n".join(f"{x} {y} {z} 0 0 1" for x, y, z in points) + "\n")
+    elif suffix == ".XYZ":
+        path.write_text("# x y z\n" + "\n".join(f"{x},{y},{z}" for x, y, z in points) + "\n")
+    else:
+        write_cloud(path, points)
+    read, normals = read_points(path)
+    np.testing.assert_allclose(read, points, atol=1e-4)  # PCD stores float32
+    assert (normals is not None) == (suffix == ".xyzn")
+
+
+def _write(path, content):
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    return path
+
+
+def _truncated(tmp_path, suffix):
+    path = write_cloud(tmp_path / f"full{suffix}", np.random.default_rng(2).normal(size=(500, 3)))
+    data = Path(path).read_bytes()
+    return data[: len(data) // 2]
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "error", "words"),
+    [
+        ("empty.xyz", b"", SourceError, "the file is empty"),
+        ("garbage.xyz", "1 2 3\n4 5 6\nfoo bar baz\n", SourceError, "line 3: expected 3 numbers"),
+        ("short.xyz", "1 2 3\n4 5\n", SourceError, "line 2: expected 3 numbers"),
+        ("nocount.pts", "1 2 3\n4 5 6\n", SourceError, "line 1: a PTS file must start with"),
+        ("count.pts", "5\n1 2 3\n4 5 6\n", SourceError, "count line says 5 points, the file has 2"),
+        ("nan.xyz", "1 2 3\nnan 1 2\n" + "0 0 0\n" * 30, InvalidInputError, "1 points have NaN"),
+        ("inf.npy", None, InvalidInputError, "NaN or infinite coordinates (first at index 4)"),
+        ("flat.npy", None, SourceError, "expected an N x 3 array of points, got shape (10,)"),
+        ("few.xyz", "1 2 3\n4 5 6\n7 8 9\n", InvalidInputError, "3 points are too few"),
+        ("junk.pcd", "not a pcd", SourceError, "no PCD header"),
+        ("cut.pcd", "truncate", SourceError, "truncated PCD file"),
+        ("cut.ply", "truncate", SourceError, "cannot read the point cloud (truncated or corrupt"),
+        (
+            "empty.ply",
+            (
+                "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
+                "property float y\nproperty float z\nend_header\n"
+            ),
+            SourceError,
+            "empty (0 points)",
+        ),
+    ],
+)
+def test_bad_scans_raise_one_line_errors_and_print_nothing(
+    tmp_path, capfd, name, content, error, words
+):
+    path = tmp_path / name
+    if name == "inf.npy":
+        pts = np.zeros((40, 3))
+        pts[4, 1] = np.inf
+        np.save(path, pts)
+    elif name == "flat.npy":
+        np.save(path, np.zeros(10))
+    elif content == "truncate":
+        _write(path, _truncated(tmp_path, path.suffix))
+    else:
+        _write(path, content)
+    with pytest.raises(error) as info:
+        load_part(path)
+    message = str(info.value)
+    assert str(path) in message and words in message, message
+    assert "\n" not in message
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+def test_a_sparse_scan_says_so_and_suggests_a_pixel_size(plate_scan):
+    points, _ = plate_scan  # about 1 point per mm^2: spacing 1 mm
+    with pytest.raises(
+        InvalidInputError, match=r"far coarser than a pixel; use a pixel size of 1\.\d mm"
+    ):
+        points_to_geometry(points, path="scan.ply", pixel_size_mm=0.25)
+    sparse = points[::16]
+    with pytest.raises(
+        InvalidInputError, match=r"too few for the 1 mm pixel size.*--pixel-size [45]"
+    ):
+        points_to_geometry(sparse, path="scan.ply", pixel_size_mm=1.0)
+
+
+def test_the_sensor_must_face_the_scan(plate_scan):
+    points, _ = plate_scan
+    with pytest.raises(InvalidInputError, match=r"faces 90 deg away from the sensor direction"):
+        points_to_geometry(points, towards_sensor=(1.0, 0.0, 0.0))
+
+
+def test_point_spacing_of_a_regular_grid():
+    g = np.arange(0.0, 40.0, 0.5)
+    x, y = np.meshgrid(g, g)
+    grid = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    # Eight neighbours of a square grid fill a disc of 8 x the area per point: spacing ~ 0.5.
+    assert point_spacing_mm(grid) == pytest.approx(0.5, rel=0.15)
+
+
+def test_scan_of_a_plate_keeps_the_hole_and_the_outline(plate_scan):
+    points, _ = plate_scan
+    part = make_scan_part(points)
+    top = next(v for v in project_part(part) if v.kept)
+    assert [v.name for v in project_part(part) if v.kept] == ["+z"]
+    # Compare with the true outline at every pixel centre, in object coordinates.
+    rows, cols = np.mgrid[0 : top.shape[0], 0 : top.shape[1]]
+    px = top.pixel_size_mm
+    local = np.stack([(cols + 0.5) * px, (rows + 0.5) * px, np.zeros(rows.shape)], -1)
+    xy = (local @ top.object_from_pixel[:3, :3].T + top.object_from_pixel[:3, 3])[..., :2]
+    inside = (xy[..., 0] > 0) & (xy[..., 0] < 60) & (xy[..., 1] > 0) & (xy[..., 1] < 40)
+    in_hole = np.hypot(xy[..., 0] - 20, xy[..., 1] - 20) < 6
+    truth = inside & ~in_hole
+    wrong = top.mask != truth
+    # Only pixels within about a point spacing of an edge may disagree.
+    edge = (
+        (np.abs(xy[..., 0]) < 1.5)
+        | (np.abs(xy[..., 0] - 60) < 1.5)
+        | (np.abs(xy[..., 1]) < 1.5)
+        | (np.abs(xy[..., 1] - 40) < 1.5)
+        | (np.abs(np.hypot(xy[..., 0] - 20, xy[..., 1] - 20) - 6) < 1.5)
+    )
+    assert not (wrong & ~edge).any()
+    assert wrong.sum() < 0.25 * edge.sum()
+    assert not top.mask[in_hole & (np.hypot(xy[..., 0] - 20, xy[..., 1] - 20) < 4.5)].any()
+    heights = top.pixel_to_object(*np.nonzero(top.mask))[:, 2]
+    assert np.abs(heights - 2.0).max() < 0.2 and np.sqrt(np.mean((heights - 2) ** 2)) < 0.06
+    normals = top.normals[top.mask]
+    assert np.degrees(np.arccos(normals[:, 2].min())) < 3.0
+
+
+def make_scan_part(points, **kwargs):
+    from o3dgrasp.part import make_part
+
+    g = points_to_geometry(points, **kwargs)
+    return make_part(g.vertices, g.triangles, seen_from=g.seen_from)
+
+
+def test_a_scan_from_below_is_seen_from_below():
+    points, _ = synthetic_scan(*PLATE, towards_sensor=(0, 0, -1), seed=2)
+    part = make_scan_part(points, towards_sensor=(0.0, 0.0, -1.0))
+    np.testing.assert_allclose(part.seen_from, [0, 0, -1], atol=0.01)
+    frame = view_frame(part)
+    assert frame[:3, 2] @ part.seen_from > 0.99, "the sensor's side is the top view (+z)"
+    views = project_part(part)
+    assert [v.name for v in views if v.kept] == ["+z"]
+    assert "not seen by the one-sided scan" in next(v for v in views if v.name == "-z").reason
+    grasp = generate_grasps(part, circle_gripper(10.0), Settings(max_grasps=3)).selected.grasps[0]
+    assert grasp.approach[2] > 0.99 and abs(grasp.position_mm[2]) < 0.2
+
+
+def test_steps_stay_sharp_and_get_walls():
+    """A sheet with a rib: the rib's top and the sheet stay flat up to its walls."""
+    v, t = shapes.ribbed_plate(size_xy=(60.0, 40.0), rib_positions_mm=(30.0,))
+    points, _ = synthetic_scan(v, t, seed=4, noise_mm=0.1, outlier_fraction=0.0)
+    part = make_scan_part(points)
+    top = next(v for v in project_part(part) if v.kept)
+    p = top.pixel_to_object(*np.nonzero(top.mask))
+    # Inside the rib's top and beside it, every pixel is at its level; in the pixel
+    # columns along the walls a cell without points of its own may take either level.
+    on_rib = np.abs(p[:, 0] - 30) < 1.2
+    off_rib = np.abs(p[:, 0] - 30) > 3.2
+    assert np.abs(p[on_rib, 2] - 8.0).max() < 0.15
+    assert np.abs(p[off_rib, 2] - 2.0).max() < 0.15
+    rib_edge = (np.abs(p[:, 0] - 30) > 1.2) & (np.abs(p[:, 0] - 30) < 2.0)
+    assert np.mean(np.abs(p[rib_edge, 2] - 8.0) < 0.15) > 0.8
+    tri = part.vertices_mm[part.triangles]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    walls = np.abs(n[:, 2]) < 0.1 * np.linalg.norm(n, axis=1)
+    area = 0.5 * np.linalg.norm(n[walls], axis=1).sum()
+    assert area == pytest.approx(2 * 6.0 * 40.0, rel=0.1), "two 6 mm walls along the rib"
+
+
+def test_cell_medians_match_a_loop(rng):
+    lin = rng.integers(0, 30, size=400)
+    z = rng.normal(size=400)
+    count = np.bincount(lin, minlength=36).reshape(6, 6)
+    fast = hf._cell_medians(lin, z, count).reshape(-1)
+    for cell in range(36):
+        values = np.sort(z[lin == cell])
+        expected = values[(len(values) - 1) // 2] if len(values) else np.nan
+        np.testing.assert_equal(fast[cell], expected)
+
+
+def test_plane_fit_matches_least_squares_per_cell(rng):
+    count = rng.integers(0, 4, size=(9, 11)).astype(np.int64)
+    z = rng.normal(size=count.shape) + 0.3 * np.arange(11)[None, :]
+    total = count * z
+    labels = np.where(rng.random(count.shape) < 0.8, 0, 1)
+    labels[4, 5] = -1
+    size, ridge = 5, 0.7
+    height, slope_r, slope_c = hf._plane_fit(count, total, labels, size, ridge)
+    for r in range(9):
+        for c in range(11):
+            if labels[r, c] < 0:
+                assert np.isnan(height[r, c])
+                continue
+            rows, cols = np.mgrid[0:9, 0:11]
+            near = (np.abs(rows - r) <= 2) & (np.abs(cols - c) <= 2) & (labels == labels[r, c])
+            w = count[near].astype(float)
+            if w.sum() == 0:
+                continue
+            a = np.stack([np.ones(near.sum()), rows[near] - r, cols[near] - c], 1)
+            lhs = a.T @ (w[:, None] * a) + np.diag([0.0, ridge, ridge])
+            rhs = a.T @ (w * z[near])
+            expected = np.linalg.solve(lhs, rhs)
+            np.testing.assert_allclose(
+                [height[r, c], slope_r[r, c], slope_c[r, c]], expected, rtol=1e-7, atol=1e-9
+            )
