@@ -238,3 +238,14 @@ def test_plane_fit_matches_least_squares_per_cell(rng):
             np.testing.assert_allclose(
                 [height[r, c], slope_r[r, c], slope_c[r, c]], expected, rtol=1e-7, atol=1e-9
             )
+
+
+def test_the_same_scan_gives_byte_identical_grasps(plate_scan, tmp_path):
+    from o3dgrasp.cli import main
+
+    path = write_cloud(tmp_path / "scan.ply", plate_scan[0])
+    gripper = str(Path(__file__).resolve().parents[1] / "samples/grippers/pad_small.toml")
+    outs = [tmp_path / "a.json", tmp_path / "b.json"]
+    for out in outs:
+        assert main(["-q", "grasp", path, "-g", gripper, "--out", str(out)]) == 0
+    assert outs[0].read_bytes() == outs[1].read_bytes()

@@ -175,3 +175,29 @@ def test_source_options_from_the_command_line(tmp_path, capsys):
     assert "expected KEY=VALUE" in capsys.readouterr().err
     assert main(["grasp", scan, "-g", SMALL, "--source-option", "sensr=-z"]) == 2
     assert "unknown point-cloud option 'sensr'" in capsys.readouterr().err
+
+
+def test_builtins_still_load_when_the_installed_metadata_lacks_them(monkeypatch):
+    """A source tree or an install older than the entry points must still read meshes."""
+    import importlib.metadata
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda **kw: [])
+    entries = installed_sources()
+    assert [e.name for e in entries] == ["mesh", "pointcloud"]
+    assert all(e.builtin and not e.broken for e in entries)
+    assert entries[0].distribution == "o3dgrasp (built in)"
+
+
+def test_sources_help_imports_nothing_heavy():
+    import subprocess
+
+    code = (
+        "import sys, contextlib, io\n"
+        "from o3dgrasp.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    try: main(['sources', '--help'])\n"
+        "    except SystemExit: pass\n"
+        "print([m for m in ('open3d', 'scipy', 'cv2', 'numpy') if m in sys.modules])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -6,6 +6,7 @@ work ``--runs`` times and reports the median.  The whole-process figure times th
 
     python tools/bench.py                    # print the table
     python tools/bench.py --write            # also update docs/performance.md
+    python tools/bench.py --no-scan          # skip the 200 k-point scan section
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PART = ROOT / "samples/parts/plate_holes.stl"
 GRIPPERS = [ROOT / "samples/grippers/pad_small.toml", ROOT / "samples/grippers/pad_large.toml"]
 DOC = ROOT / "docs/performance.md"
+PLUGINS_DOC = ROOT / "docs/plugins.md"  # the scan section also goes there
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 
@@ -59,6 +61,88 @@ def worker(pixel_size: float, runs: int) -> dict:
         "grasps": [len(r.grasps) for r in result.grippers],
         "selected": result.selected.gripper.name,
     }
+
+
+SCAN_POINTS = 200_000
+
+
+def make_scan(path: Path) -> int:
+    """Write a one-sided scan of PART with about SCAN_POINTS points (binary PLY)."""
+    import numpy as np
+
+    from o3dgrasp import load_part
+    from o3dgrasp.scansim import synthetic_scan, write_cloud
+
+    part = load_part(PART)
+    v, t = part.vertices_mm, part.triangles
+    normal = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    seen_mm2 = 0.5 * float(np.clip(normal[:, 2], 0, None).sum())  # the top's area
+    density = SCAN_POINTS * 0.99 / seen_mm2  # 1 % of the points are outliers
+    points, _ = synthetic_scan(v, t, points_per_mm2=density)
+    write_cloud(path, points)
+    return len(points)
+
+
+def scan_worker(path: str, runs: int) -> dict:
+    """Load the scan and run the pipeline in this process; median stage times, peak RSS."""
+    import resource
+
+    from o3dgrasp import Settings, generate_grasps, load_gripper, load_part
+
+    grippers = [load_gripper(g) for g in GRIPPERS]
+    settings = Settings()
+    generate_grasps(load_part(PART), grippers, settings)  # warm the imports
+    stages: dict[str, list[float]] = {}
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        part = load_part(path, pixel_size_mm=settings.pixel_size_mm)
+        t1 = time.perf_counter()
+        result = generate_grasps(part, grippers, settings)
+        t2 = time.perf_counter()
+        stages.setdefault("scan load", []).append(t1 - t0)
+        stages.setdefault("generate_grasps", []).append(t2 - t1)
+    return {
+        "median_s": {k: statistics.median(v) for k, v in stages.items()},
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "cells": int(result.views[0].valid_pixels),
+        "grasps": [len(r.grasps) for r in result.grippers],
+    }
+
+
+def run_scan(runs: int) -> str:
+    """The scan section: a 200 k-point scan of PART, in the worker and through the CLI."""
+    folder = Path(tempfile.mkdtemp())
+    scan = folder / "scan.ply"
+    points = make_scan(scan)
+    _, _, out = _child([sys.executable, __file__, "--scan-worker", str(scan), "--runs", str(runs)])
+    r = json.loads(out)
+    exe = [sys.executable, "-m", "o3dgrasp", "-q", "grasp", str(scan), "--out"]
+    exe += [str(folder / "grasps.json")]
+    for g in GRIPPERS:
+        exe += ["--gripper", str(g)]
+    cli = [_child(exe) for _ in range(runs)]
+    m = r["median_s"]
+    return "\n".join(
+        [
+            (
+                f"Scan: a one-sided scan of `{PART.relative_to(ROOT)}` with {points:,} points "
+                "(binary PLY; 0.3 mm noise, 1 % outliers), pixel 1 mm, same grippers; "
+                f"median of {runs} runs."
+            ),
+            "",
+            (
+                "| points | scan load | generate_grasps | whole `o3dgrasp grasp` | peak RSS (stages) "
+                "| peak RSS (CLI) | top-view px | grasps |"
+            ),
+            "|---|---|---|---|---|---|---|---|",
+            (
+                f"| {points:,} | {m['scan load']:.2f} s | {m['generate_grasps'] * 1000:.0f} ms "
+                f"| {statistics.median(c[0] for c in cli):.2f} s | {r['peak_rss_mb']:.0f} MB "
+                f"| {max(c[1] for c in cli):.0f} MB | {r['cells']} "
+                f"| {' + '.join(map(str, r['grasps']))} |"
+            ),
+        ]
+    )
 
 
 def _child(args: list[str]) -> tuple[float, float, str]:
@@ -130,6 +214,15 @@ def table(rows: dict, cli: dict, help_s: float, runs: int) -> str:
     return "\n".join(lines)
 
 
+def _write_block(doc: Path, begin: str, end: str, text: str) -> None:
+    content = doc.read_text() if doc.exists() else ""
+    pattern = re.compile(re.escape(begin) + ".*?" + re.escape(end), re.DOTALL)
+    if not pattern.search(content):
+        raise SystemExit(f"{doc}: no {begin} … {end} block to update")
+    doc.write_text(pattern.sub(lambda _: f"{begin}\n{text}\n{end}", content))
+    print(f"updated {doc.relative_to(ROOT)}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -141,10 +234,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--write", action="store_true", help=f"update the table in {DOC.relative_to(ROOT)}"
     )
+    parser.add_argument("--no-scan", action="store_true", help="skip the 200 k-point scan section")
     parser.add_argument("--worker", type=float, help=argparse.SUPPRESS)
+    parser.add_argument("--scan-worker", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker is not None:
         print(json.dumps(worker(args.worker, args.runs)))
+        return 0
+    if args.scan_worker is not None:
+        print(json.dumps(scan_worker(args.scan_worker, args.runs)))
         return 0
     pixels = args.pixel or [1.0, 0.5]
     rows, cli = {}, {}
@@ -155,14 +253,16 @@ def main(argv: list[str] | None = None) -> int:
         rows[px] = json.loads(out)
         cli[px] = run_cli(px, args.runs)
     text = table(rows, cli, run_help(args.runs), args.runs)
+    scan_text = "" if args.no_scan else run_scan(args.runs)
+    if scan_text:
+        text += "\n\n" + scan_text
     print(text)
     if args.write:
-        doc = DOC.read_text()
-        pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.DOTALL)
-        if not pattern.search(doc):
-            raise SystemExit(f"{DOC}: no {BEGIN} … {END} block to update")
-        DOC.write_text(pattern.sub(lambda _: f"{BEGIN}\n{text}\n{END}", doc))
-        print(f"updated {DOC.relative_to(ROOT)}")
+        if scan_text and PLUGINS_DOC.exists():
+            _write_block(
+                PLUGINS_DOC, "<!-- bench-scan:begin -->", "<!-- bench-scan:end -->", scan_text
+            )
+        _write_block(DOC, BEGIN, END, text)
     return 0
 
 

@@ -46,7 +46,9 @@ _TILT_DEG = 0.5
 # ... but never wider than this (a wider window flattens real curvature).
 _MAX_WINDOW_MM = 25.0
 # Prior spread of a surface's slope about the scan's plane, for the plane fit.
-_PRIOR_SLOPE_DEG = 2.0
+_PRIOR_SLOPE_DEG = 1.0
+# Cells of an extent this fraction of a cell over a whole number are dropped.
+_EXTENT_TOLERANCE = 0.25
 # A point with fewer than two others this many spacings around it is isolated.
 _ISOLATION_SPACINGS = 1.5
 # Pieces smaller than this fraction of the largest are stray points, not part.
@@ -94,7 +96,6 @@ class _Grid:
     shape: tuple[int, int]
     cell_mm: float
     pad: int
-    ends: tuple[float, float]
 
 
 def heightfield_mesh(
@@ -163,15 +164,16 @@ def heightfield_mesh(
 
     noise = _median_noise(median)
     step = 4.0 * math.sqrt(2.0) * noise + s
-    # A cell across a step holds points of both levels: only those of its median's level
-    # count towards heights, so the level below never drags the one above down.
-    level = np.abs(z - median.reshape(-1)[lin]) < step
-    inliers = np.bincount(lin[level], minlength=count.size).reshape(grid.shape)
-    total = np.bincount(lin[level], z[level], minlength=count.size).reshape(grid.shape)
     filled = occupied & (count == 0)
     median = np.where(occupied, _fill_gaps(median, filled, a, b, z, grid), np.nan)
     labels = _surfaces(median, step)
     median, labels = _drop_specks(median, labels, step, pad)
+    median, labels = _straighten_steps(median, labels, step)
+    # A cell across a step holds points of both levels: only those of its (final) level
+    # count towards heights, so the level below never drags the one above down.
+    level = np.abs(z - median.reshape(-1)[lin]) < step
+    inliers = np.bincount(lin[level], minlength=count.size).reshape(grid.shape)
+    total = np.bincount(lin[level], z[level], minlength=count.size).reshape(grid.shape)
     # Fit planes over a window wide enough that the noise tilts them (a quad's normal is
     # a grasp's approach) by about _TILT_DEG: a plane fitted to the N = (L / d)**2 points
     # of an L x L window with noise sigma has a slope error of sigma * sqrt(12 / N) / L.
@@ -238,25 +240,22 @@ def _outline_points(p: np.ndarray, h: np.ndarray, spacing: float) -> np.ndarray:
 def _grid(a: np.ndarray, b: np.ndarray, s: float, pad: int) -> _Grid:
     """Cells of *s* over the points' rectangle, centred on it (so the cells do not depend
     on the signs of the axes), with *pad* cells of margin on every side."""
-    shape, starts, ends = [], [], []
+    shape, starts = [], []
     for coord in (a, b):
         lo, hi = float(coord.min()), float(coord.max())
-        n = max(1, math.ceil((hi - lo) / s - 1e-9))
+        # A hair over whole cells is a tilt or rounding, not another cell: it would put
+        # the part's edges (and its steps on whole millimetres) on cell centres.
+        n = max(1, math.ceil((hi - lo) / s - _EXTENT_TOLERANCE))
         starts.append(0.5 * (lo + hi) - 0.5 * n * s - pad * s)
         shape.append(n + 2 * pad)
-        ends.append(hi)
-    return _Grid(starts[0], starts[1], (shape[0], shape[1]), s, pad, (ends[0], ends[1]))
+    return _Grid(starts[0], starts[1], (shape[0], shape[1]), s, pad)
 
 
 def _cells(a: np.ndarray, b: np.ndarray, grid: _Grid) -> tuple[np.ndarray, np.ndarray]:
-    out = []
-    for coord, start, n, end in zip((a, b), (grid.a0, grid.b0), grid.shape, grid.ends, strict=True):
-        index = np.floor((coord - start) / grid.cell_mm).astype(np.int64)
-        # The extreme point lies on the rectangle's far edge: it belongs to its last cell.
-        last = n - 1 - grid.pad
-        index = np.where((coord <= end) & (index > last), last, index)
-        out.append(np.clip(index, 0, n - 1))
-    return out[0], out[1]
+    """Each point's cell; points beyond the grid's margin go to its outermost cells."""
+    rows = np.floor((a - grid.a0) / grid.cell_mm).astype(np.int64)
+    cols = np.floor((b - grid.b0) / grid.cell_mm).astype(np.int64)
+    return np.clip(rows, 0, grid.shape[0] - 1), np.clip(cols, 0, grid.shape[1] - 1)
 
 
 def _counts(rows: np.ndarray, cols: np.ndarray, grid: _Grid) -> np.ndarray:
@@ -457,6 +456,71 @@ def _drop_specks(
     refilled = _fill_medians(np.where(speck, np.nan, median), speck, radius)
     refilled = np.where(speck & np.isnan(refilled), median, refilled)
     return refilled, _surfaces(refilled, step)
+
+
+def _straighten_steps(
+    median: np.ndarray, labels: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """A cell whose two neighbours along a row (or a column) both lie on one other surface
+    joins that surface: a one-cell notch or bump in a step is sampling, not shape.
+
+    A step that crosses its cells off their edges (the grid is laid on the part's
+    outline, not on its bends) leaves cells of mixed points whose level flips from one
+    to the next; every flip would add two short walls, which weigh on the centre of
+    gravity like a real bend.
+    """
+    out = median.copy()
+    flip = np.zeros(labels.shape, bool)
+    target = np.full(median.shape, np.nan)
+    for axis in (0, 1):
+        before, ok_before = _shifted(median, labels, axis, -1, same=False)
+        after, ok_after = _shifted(median, labels, axis, 1, same=False)
+        lab_before = _shifted_labels(labels, axis, -1)
+        lab_after = _shifted_labels(labels, axis, 1)
+        notch = (
+            (labels >= 0)
+            & ok_before
+            & ok_after
+            & (lab_before == lab_after)
+            & (lab_before != labels)
+            & ~flip
+        )
+        target[notch] = 0.5 * (before[notch] + after[notch])
+        flip |= notch
+    if not flip.any():
+        return median, labels
+    out[flip] = target[flip]
+    return out, _surfaces(out, step)
+
+
+def _shifted(
+    values: np.ndarray, labels: np.ndarray, axis: int, k: int, *, same: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """values[i + k] along *axis*, and whether that cell is on the part (on the same
+    surface as cell i if *same*)."""
+    shifted = np.full(values.shape, np.nan)
+    lab = _shifted_labels(labels, axis, k)
+    n = values.shape[axis]
+    src = [slice(None)] * 2
+    dst = [slice(None)] * 2
+    if abs(k) < n:
+        src[axis] = slice(max(k, 0), n + min(k, 0))
+        dst[axis] = slice(max(-k, 0), n + min(-k, 0))
+        shifted[tuple(dst)] = values[tuple(src)]
+    ok = (lab >= 0) & ((lab == labels) if same else True)
+    return shifted, ok
+
+
+def _shifted_labels(labels: np.ndarray, axis: int, k: int) -> np.ndarray:
+    out = np.full(labels.shape, -1)
+    n = labels.shape[axis]
+    src = [slice(None)] * 2
+    dst = [slice(None)] * 2
+    if abs(k) < n:
+        src[axis] = slice(max(k, 0), n + min(k, 0))
+        dst[axis] = slice(max(-k, 0), n + min(-k, 0))
+        out[tuple(dst)] = labels[tuple(src)]
+    return out
 
 
 def _plane_fit(
