@@ -4,21 +4,21 @@ The points are binned into a square grid in the scan's own plane (normal to its 
 surface normal, the *height axis*, which points towards the sensor), with the grid's
 axes along the sides of the points' minimum-area rectangle and centred on it, so the
 grid is fixed to the part and moves with it.  Each cell on the part becomes one quad
-(two triangles) at the cell's height; nothing is built over the other cells, so the
-part's holes stay open.
+(two triangles); nothing is built over the other cells, so the part's holes stay open.
 
 * Outline: where the point density, smoothed with a Gaussian of 1.5 point spacings,
   reaches half the density inside the part.  That is where a straight edge lies, so the
   outline has no bias; sampling dropouts narrower than two spacings are filled, stray
   pieces smaller than 1 % of the part dropped.
-* Height: the median of the cell's points, then the mean of the points of the same
-  surface in a window around the cell.  Surfaces are the cells joined without a step
-  (neighbouring medians closer than the step threshold), so noise is averaged away
-  while ribs and flanges stay sharp; the window is sized to keep the noise tilt of a
-  quad, which becomes a grasp's approach, under a degree.
-* Quads: each cell's quad lies in the cell's tangent plane (smoothed height at its
-  centre, slope from its surface's neighbours), so a ray through the pixel centre gets
-  the same height and normal whichever of its two triangles it hits.  Across a step a
+* Levels: the median of each cell's points.  Surfaces are the cells joined without a
+  step (neighbouring medians closer than the step threshold); cells without points
+  take the level of the points nearest to them, and one-cell notches in a step are
+  straightened, so ribs and flanges keep sharp, straight edges.
+* Heights and slopes: a least-squares plane through the points of each cell's own
+  surface in a window around it, sized to keep the noise tilt of a quad (a grasp's
+  approach) near half a degree.
+* Quads: each cell's quad lies in its plane, so a ray through the pixel centre gets the
+  same height and normal whichever of its two triangles it hits.  Across a step a
   vertical wall joins the two cells' edges.  The sensor never saw the walls; they keep
   the surface in one piece and give the area-weighted centre of gravity the weight of
   the part's bends.
@@ -49,7 +49,7 @@ _MAX_WINDOW_MM = 25.0
 _PRIOR_SLOPE_DEG = 1.0
 # Cells of an extent this fraction of a cell over a whole number are dropped.
 _EXTENT_TOLERANCE = 0.25
-# A point with fewer than two others this many spacings around it is isolated.
+# A point with no other this many spacings around it is isolated.
 _ISOLATION_SPACINGS = 1.5
 # Pieces smaller than this fraction of the largest are stray points, not part.
 _MIN_PIECE_FRACTION = 0.01
@@ -197,10 +197,11 @@ def _outline_points(p: np.ndarray, h: np.ndarray, spacing: float) -> np.ndarray:
     """The points that may define the part's extent: a convex hull peeled of stray points.
 
     The grid (and with it the pixel frame and the grasp grid) is laid on the extent, so
-    a single stray point beside an edge would move it.  Hull vertices that are isolated
-    (fewer than two points within 1.5 spacings) or off the surface around them (further
-    than four robust noise deviations from their neighbours' median height) are peeled
-    off until the hull holds none.  Returns the indices of the hull's points.
+    a single stray point beside an edge would move it.  (The points passed in are already
+    inside the outline's density, which keeps out most stray points.)  Hull vertices that
+    are isolated (no other point within 1.5 spacings) or off the surface around them
+    (further than four robust noise deviations from their neighbours' median height) are
+    peeled off until the hull holds none.  Returns the indices of the hull's points.
     """
     from scipy.spatial import ConvexHull, QhullError, cKDTree
 
