@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,48 +30,60 @@ GRIPPERS = ROOT / "samples/grippers"
 DOC = ROOT / "docs/performance.md"
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
-# name: (part, grippers, pixel size, angle step or None, whole-process CLI timing too,
-#        record to Rerun too)
+
+@dataclass(frozen=True)
+class Config:
+    part: str  # a sample part's name, or "scan": a one-sided scan of plate_holes
+    grippers: tuple[str, ...]
+    pixel_mm: float = 1.0
+    angle_step_deg: float | None = None
+    cli: bool = False  # also time the whole `o3dgrasp grasp` process
+    record: bool = False  # with a Rerun recording (--rrd)
+
+
+PADS, CUPS_MAGNET = ("pad_small", "pad_large"), ("cups_4", "magnet_rect")
 CONFIGS = {
-    "plate, 2 pads, 1.0 mm": ("plate_holes", ["pad_small", "pad_large"], 1.0, None, True),
-    "plate, 2 pads, 1.0 mm, --rrd": (
-        "plate_holes",
-        ["pad_small", "pad_large"],
-        1.0,
-        None,
-        True,
-        True,
-    ),
-    "plate, 2 pads, 0.5 mm": ("plate_holes", ["pad_small", "pad_large"], 0.5, None, True),
-    "plate, cups + magnet, 1.0 mm, 15°": (
-        "plate_holes",
-        ["cups_4", "magnet_rect"],
-        1.0,
-        15.0,
-        True,
-    ),
-    "plate, cups + magnet, 1.0 mm, 1 angle": (
-        "plate_holes",
-        ["cups_4", "magnet_rect"],
-        1.0,
-        360.0,
-        False,
-    ),
-    "ribbed plate, cups + magnet, 1.0 mm, 15°": (
-        "ribbed_plate",
-        ["cups_4", "magnet_rect"],
-        1.0,
-        15.0,
-        False,
-    ),
-    "ribbed plate, cups + magnet, 1.0 mm, 1 angle": (
-        "ribbed_plate",
-        ["cups_4", "magnet_rect"],
-        1.0,
-        360.0,
-        False,
-    ),
+    "plate, 2 pads, 1.0 mm": Config("plate_holes", PADS, cli=True),
+    "plate, 2 pads, 1.0 mm, --rrd": Config("plate_holes", PADS, cli=True, record=True),
+    "plate, 2 pads, 0.5 mm": Config("plate_holes", PADS, 0.5, cli=True),
+    "plate, cups + magnet, 1.0 mm, 15°": Config("plate_holes", CUPS_MAGNET, 1.0, 15.0, cli=True),
+    "plate, cups + magnet, 1.0 mm, 1 angle": Config("plate_holes", CUPS_MAGNET, 1.0, 360.0),
+    "ribbed plate, cups + magnet, 1.0 mm, 15°": Config("ribbed_plate", CUPS_MAGNET, 1.0, 15.0),
+    "ribbed plate, cups + magnet, 1.0 mm, 1 angle": Config("ribbed_plate", CUPS_MAGNET, 1.0, 360.0),
+    "scan of plate (200 k points), 2 pads, 1.0 mm": Config("scan", PADS, cli=True),
 }
+SCAN_POINTS = 200_000
+SCAN_FILE = Path(tempfile.gettempdir()) / "o3dgrasp-bench" / f"plate_holes_scan_{SCAN_POINTS}.ply"
+
+
+def make_scan() -> Path:
+    """A one-sided scan of plate_holes with about SCAN_POINTS points (cached in /tmp)."""
+    import numpy as np
+
+    from o3dgrasp import load_part
+    from o3dgrasp.scansim import synthetic_scan, write_cloud
+
+    if not SCAN_FILE.exists():
+        part = load_part(PARTS / "plate_holes.stl")
+        v, t = part.vertices_mm, part.triangles
+        normal = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+        top_mm2 = 0.5 * float(np.clip(normal[:, 2], 0, None).sum())
+        points, _ = synthetic_scan(
+            v, t, points_per_mm2=SCAN_POINTS * 0.99 / top_mm2
+        )  # +1 % outliers
+        SCAN_FILE.parent.mkdir(exist_ok=True)
+        write_cloud(SCAN_FILE, points)
+    return SCAN_FILE
+
+
+def _part_file_and_mass(part_name: str) -> tuple[Path, float | None]:
+    """The file to load; a scan is an open mesh, so it gets the CAD part's mass."""
+    if part_name != "scan":
+        return PARTS / f"{part_name}.stl", None
+    from o3dgrasp import load_part
+    from o3dgrasp.holding import part_mass_kg
+
+    return make_scan(), part_mass_kg(load_part(PARTS / "plate_holes.stl"), density_g_cm3=7.85)
 
 
 def _counting(module, name: str, counts: dict) -> None:
@@ -90,12 +103,13 @@ def worker(config: str, runs: int) -> dict:
     from o3dgrasp import Settings, generate_grasps, heatmaps, load_gripper, load_part
     from o3dgrasp.io import result_to_dict, write_json
 
-    part_name, gripper_names, pixel, step, _, *record = CONFIGS[config]
-    path = PARTS / f"{part_name}.stl"
-    grippers = [load_gripper(GRIPPERS / f"{g}.toml") for g in gripper_names]
-    settings = Settings(pixel_size_mm=pixel, angle_step_deg=step)
+    c = CONFIGS[config]
+    path, mass = _part_file_and_mass(c.part)
+    pixel = c.pixel_mm
+    grippers = [load_gripper(GRIPPERS / f"{g}.toml") for g in c.grippers]
+    settings = Settings(pixel_size_mm=pixel, angle_step_deg=c.angle_step_deg, mass_kg=mass)
     out = Path(tempfile.mkdtemp()) / "grasps.json"
-    generate_grasps(load_part(path), grippers, settings)  # warm-up: imports, caches
+    generate_grasps(load_part(path, pixel_size_mm=pixel), grippers, settings)  # warm-up
     counts: dict[str, int] = {}
     for name in ("part_spectra", "_kernel_spectra", "_inverse_crop"):
         _counting(heatmaps, name, counts)
@@ -104,9 +118,9 @@ def worker(config: str, runs: int) -> dict:
     for _ in range(runs):
         counts.clear()
         t0 = time.perf_counter()
-        part = load_part(path)
+        part = load_part(path, pixel_size_mm=pixel)
         t1 = time.perf_counter()
-        if record:
+        if c.record:
             from o3dgrasp.recording import open_recording
 
             with open_recording(rrd) as rec:  # closing writes the file: counted in "recording"
@@ -149,15 +163,18 @@ def _child(args: list[str]) -> tuple[float, float, str]:
 
 
 def run_cli(config: str, runs: int) -> dict:
-    part_name, gripper_names, pixel, step, _, *record = CONFIGS[config]
+    c = CONFIGS[config]
+    path, mass = _part_file_and_mass(c.part)
     out = Path(tempfile.mkdtemp()) / "grasps.json"
-    exe = [sys.executable, "-m", "o3dgrasp", "-q", "grasp", str(PARTS / f"{part_name}.stl")]
-    exe += ["--pixel-size", str(pixel), "--out", str(out)]
-    if step:
-        exe += ["--angle-step", str(step)]
-    if record:
+    exe = [sys.executable, "-m", "o3dgrasp", "-q", "grasp", str(path)]
+    exe += ["--pixel-size", str(c.pixel_mm), "--out", str(out)]
+    if mass:
+        exe += ["--mass", str(mass)]
+    if c.angle_step_deg:
+        exe += ["--angle-step", str(c.angle_step_deg)]
+    if c.record:
         exe += ["--rrd", str(out.with_suffix(".rrd"))]
-    for g in gripper_names:
+    for g in c.grippers:
         exe += ["--gripper", str(GRIPPERS / f"{g}.toml")]
     walls, peaks = [], []
     for _ in range(runs):
@@ -245,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.only or CONFIGS:
         _, _, out = _child([sys.executable, __file__, "--worker", name, "--runs", str(args.runs)])
         rows[name] = json.loads(out)
-        if CONFIGS[name][4]:
+        if CONFIGS[name].cli:
             cli[name] = run_cli(name, args.runs)
     help_s = statistics.median(
         _child([sys.executable, "-m", "o3dgrasp", "--help"])[0] for _ in range(args.runs)

@@ -14,11 +14,11 @@ import sys
 
 from .. import __version__
 from ..errors import O3dGraspError
-from . import evaluate, fit_weights, grasp, grid
+from . import evaluate, fit_weights, grasp, grid, sources
 
 __all__ = ["build_parser", "main"]
 
-COMMANDS = (grasp, grid, evaluate, fit_weights)
+COMMANDS = (grasp, grid, evaluate, fit_weights, sources)
 
 
 class _OneLine(logging.Formatter):
