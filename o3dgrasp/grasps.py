@@ -86,12 +86,19 @@ class Grasp:
 
 
 def cell_maxima(
-    score: np.ndarray, candidates: np.ndarray, *, pixel_size_mm: float, grid_mm: tuple[float, float]
+    score: np.ndarray,
+    candidates: np.ndarray,
+    *,
+    pixel_size_mm: float,
+    grid_mm: tuple[float, float],
+    center_mm: tuple[float, float],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Best candidate pixel of every grid cell.
 
-    The grid of ``grid_mm = (g_w, g_h)`` cells starts at the corner of the view's part
-    bounding box (the pixel frame's origin).  Ties go to the lowest (row, col).
+    The grid of ``grid_mm = (g_w, g_h)`` cells is centred on *center_mm* (the centre of the
+    view's part bounding box, pixel frame): one cell is centred there, so a part that is
+    turned half a turn, or seen in a mirrored view, gets the same cells.  Ties go to the
+    lowest (row, col).
 
     Parameters
     ----------
@@ -106,16 +113,41 @@ def cell_maxima(
     rows, cols = np.nonzero(candidates)
     if len(rows) == 0:
         return rows, cols
-    g_w, g_h = grid_mm
-    cell_x = np.floor((cols + 0.5) * pixel_size_mm / g_w).astype(np.int64)
-    cell_y = np.floor((rows + 0.5) * pixel_size_mm / g_h).astype(np.int64)
-    cell = cell_y * (int(cell_x.max()) + 1) + cell_x
+    cell = grid_cells(rows, cols, pixel_size_mm=pixel_size_mm, grid_mm=grid_mm, center_mm=center_mm)
     linear = rows * score.shape[1] + cols
     order = np.lexsort((linear, -score[rows, cols], cell))
     first = np.ones(len(order), bool)
     first[1:] = cell[order][1:] != cell[order][:-1]
     best = order[first]
     return rows[best], cols[best]
+
+
+def grid_cells(
+    rows: np.ndarray,
+    cols: np.ndarray,
+    *,
+    pixel_size_mm: float,
+    grid_mm: tuple[float, float],
+    center_mm: tuple[float, float],
+) -> np.ndarray:
+    """Cell number (n,) int64 of each pixel in the grid of :func:`cell_maxima` (from 0)."""
+    g_w, g_h = grid_mm
+    cell_x = np.floor(((cols + 0.5) * pixel_size_mm - center_mm[0]) / g_w + 0.5).astype(np.int64)
+    cell_y = np.floor(((rows + 0.5) * pixel_size_mm - center_mm[1]) / g_h + 0.5).astype(np.int64)
+    cell_x -= cell_x.min()
+    cell_y -= cell_y.min()
+    return cell_y * (int(cell_x.max()) + 1) + cell_x
+
+
+def bbox_center_mm(mask: np.ndarray, pixel_size_mm: float) -> tuple[float, float]:
+    """Centre (x, y) in mm of the bounding box of a mask's pixels, pixel frame."""
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        return 0.0, 0.0
+    return (
+        (cols.min() + cols.max() + 1) / 2 * pixel_size_mm,
+        (rows.min() + rows.max() + 1) / 2 * pixel_size_mm,
+    )
 
 
 def spacing_filter(xy_mm: np.ndarray, scores: np.ndarray, *, min_distance_mm: float) -> np.ndarray:

@@ -40,7 +40,7 @@ _PAD_KEYS = {
     "rect": {"shape", "width", "height", "x", "y", "angle"},
 }
 # Pixel centres exactly on a pad's edge are decided as if shifted by this fraction of a
-# pixel: the half-open rule, so that a 40 x 20 mm rectangle covers exactly 800 pixels at
+# pixel along the gripper's +x and +y: the half-open rule, so that a 40 x 20 mm rectangle covers exactly 800 pixels at
 # 1 mm and touching pads never share a pixel.
 _TIE_SHIFT = 1e-7
 
@@ -164,10 +164,13 @@ class Gripper:
         ``(gx cos a + gy sin a, gx sin a - gy cos a)``; this is the inverse of that map.
         """
         k = self.kernel_half_size(pixel_size_mm)
-        offsets = (np.arange(-k, k + 1) + _TIE_SHIFT) * pixel_size_mm
+        offsets = np.arange(-k, k + 1) * pixel_size_mm
         dx, dy = np.meshgrid(offsets, offsets)  # rows are image y, columns image x
         c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
-        gx, gy = dx * c + dy * s, dx * s - dy * c
+        # The tie shift is applied in the gripper frame, so that the same placement of the
+        # gripper covers the same pixels whichever way the view's image axes point.
+        tie = _TIE_SHIFT * pixel_size_mm
+        gx, gy = dx * c + dy * s + tie, dx * s - dy * c + tie
         if self.contact_triangles_mm is not None:
             return _in_triangles(gx, gy, self.contact_triangles_mm)[None]
         return np.stack([pad.contains(gx, gy) for pad in self.pads])

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import heatmaps as hm
-from .grasps import Grasp, cell_maxima, grasp_poses, pad_overlaps_at, spacing_filter
+from .grasps import Grasp, bbox_center_mm, cell_maxima, grasp_poses, pad_overlaps_at, spacing_filter
 from .gripper import Gripper
 from .holding import GRAVITY_M_S2, holding_force_n, part_mass_kg, safety_factor
 from .part import Part
@@ -194,7 +194,7 @@ def generate_grasps(
 
     results = []
     for gripper, plan, (maps, score) in zip(grippers, plans, fused, strict=True):
-        cells = _cell_picks(maps, settings)
+        cells = _cell_picks(kept, maps, settings)
         grasps = _grasps(kept, maps, cells, gripper, plan, settings, weight)
         results.append(
             GripperResult(
@@ -385,12 +385,20 @@ def _fuse(
     return maps, selection
 
 
-def _cell_picks(maps: list[ViewHeatmaps], settings: Settings) -> tuple[CellPicks, ...]:
+def _cell_picks(
+    views: list[View], maps: list[ViewHeatmaps], settings: Settings
+) -> tuple[CellPicks, ...]:
     """Best pixel per grid cell, then the spacing filter, per view."""
     px = settings.pixel_size_mm
     picks = []
-    for m in maps:
-        r, c = cell_maxima(m.combined, m.candidates, pixel_size_mm=px, grid_mm=settings.grid_mm)
+    for view, m in zip(views, maps, strict=True):
+        r, c = cell_maxima(
+            m.combined,
+            m.candidates,
+            pixel_size_mm=px,
+            grid_mm=settings.grid_mm,
+            center_mm=bbox_center_mm(view.mask, px),
+        )
         xy = np.stack([(c + 0.5) * px, (r + 0.5) * px], axis=1)
         keep = spacing_filter(xy, m.combined[r, c], min_distance_mm=settings.grid_mm[0] / 2)
         kept = np.zeros(len(r), bool)

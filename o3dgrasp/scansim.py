@@ -301,15 +301,19 @@ def compare_runs(
 
 def _equivalent_positions(cad, view, maps, tie: float) -> tuple[np.ndarray, np.ndarray]:
     """Positions and approaches of the pixels as good as their grid cell's best (within *tie*)."""
+    from .grasps import bbox_center_mm, grid_cells
+
     px = cad.settings.pixel_size_mm
-    g_w, g_h = cad.settings.grid_mm
     rows, cols = np.nonzero(maps.candidates)
     if len(rows) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    # The cells of grasps.cell_maxima: the grid starts at the view's pixel-frame origin.
-    cell_x = np.floor((cols + 0.5) * px / g_w).astype(np.int64)
-    cell_y = np.floor((rows + 0.5) * px / g_h).astype(np.int64)
-    cell = cell_y * (int(cell_x.max()) + 1) + cell_x
+    cell = grid_cells(
+        rows,
+        cols,
+        pixel_size_mm=px,
+        grid_mm=cad.settings.grid_mm,
+        center_mm=bbox_center_mm(view.mask, px),
+    )
     score = maps.combined[rows, cols]
     best = np.full(int(cell.max()) + 1, -np.inf)
     np.maximum.at(best, cell, score)

@@ -2,19 +2,28 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
-from o3dgrasp.grasps import cell_maxima, quaternion_xyzw, spacing_filter, tcp_rotation
+from o3dgrasp.grasps import (
+    bbox_center_mm,
+    cell_maxima,
+    quaternion_xyzw,
+    spacing_filter,
+    tcp_rotation,
+)
 
 
-def _cell_maxima_reference(score, candidates, pixel, grid):
+def _cell_maxima_reference(score, candidates, pixel, grid, center):
     best = {}
     for r in range(score.shape[0]):
         for c in range(score.shape[1]):
             if not candidates[r, c]:
                 continue
-            cell = (int((r + 0.5) * pixel // grid[1]), int((c + 0.5) * pixel // grid[0]))
+            x, y = (c + 0.5) * pixel - center[0], (r + 0.5) * pixel - center[1]
+            cell = (math.floor(y / grid[1] + 0.5), math.floor(x / grid[0] + 0.5))
             if cell not in best or score[r, c] > score[best[cell]]:
                 best[cell] = (r, c)  # scanning in (row, col) order keeps the lowest on ties
     return {best[k] for k in best}
@@ -22,21 +31,38 @@ def _cell_maxima_reference(score, candidates, pixel, grid):
 
 @pytest.mark.parametrize("seed", range(5))
 @pytest.mark.parametrize(
-    ("pixel", "grid"), [(1.0, (10.0, 10.0)), (0.5, (7.0, 3.0)), (1.0, (2.5, 4.0))]
+    ("pixel", "grid", "center"),
+    [
+        (1.0, (10.0, 10.0), (26.5, 18.5)),
+        (0.5, (7.0, 3.0), (13.0, 9.25)),
+        (1.0, (2.5, 4.0), (0.0, 0.0)),
+    ],
 )
-def test_cell_maxima_matches_brute_force(seed, pixel, grid):
+def test_cell_maxima_matches_brute_force(seed, pixel, grid, center):
     rng = np.random.default_rng(seed)
     score = rng.integers(0, 5, size=(37, 53)).astype(float)  # many ties on purpose
     candidates = rng.random(score.shape) < 0.6
-    rows, cols = cell_maxima(score, candidates, pixel_size_mm=pixel, grid_mm=grid)
-    assert set(zip(rows.tolist(), cols.tolist(), strict=True)) == _cell_maxima_reference(
-        score, candidates, pixel, grid
+    rows, cols = cell_maxima(score, candidates, pixel_size_mm=pixel, grid_mm=grid, center_mm=center)
+    expected = _cell_maxima_reference(score, candidates, pixel, grid, center)
+    assert set(zip(rows.tolist(), cols.tolist(), strict=True)) == expected
+
+
+def test_the_grid_is_centred_on_the_part():
+    # A 25 x 15 px part: its centre pixel is a cell's centre, so mirrored views share cells.
+    mask = np.zeros((15, 25), bool)
+    mask[:, :] = True
+    assert bbox_center_mm(mask, 1.0) == (12.5, 7.5)
+    score = np.zeros(mask.shape)
+    _, cols = cell_maxima(
+        score, mask, pixel_size_mm=1.0, grid_mm=(5.0, 5.0), center_mm=(12.5, 7.5)
     )
+    # cells [0, 5), [5, 10), [10, 15) (centred on 12.5), …: ties go to each cell's first column
+    assert sorted(set(cols.tolist())) == [0, 5, 10, 15, 20]
 
 
 def test_cell_maxima_empty():
     rows, cols = cell_maxima(
-        np.zeros((4, 4)), np.zeros((4, 4), bool), pixel_size_mm=1, grid_mm=(2, 2)
+        np.zeros((4, 4)), np.zeros((4, 4), bool), pixel_size_mm=1, grid_mm=(2, 2), center_mm=(2, 2)
     )
     assert len(rows) == len(cols) == 0
 

@@ -122,3 +122,23 @@ def test_bad_gripper_files(tmp_path, text, words):
 def test_missing_gripper_file(tmp_path):
     with pytest.raises(SourceError, match="no such gripper file"):
         load_gripper(tmp_path / "nope.toml")
+
+
+def test_quarter_turns_of_the_gripper_turn_its_footprint_exactly():
+    # The half-open tie rule is attached to the gripper frame, so turning the gripper by
+    # 90 degrees turns its raster exactly: the same placement covers the same pixels
+    # whichever way a view's image axes point.
+    g = Gripper(
+        "L",
+        "vacuum",
+        1.0,
+        (
+            Pad("circle", 0, 0, diameter_mm=10.0),
+            Pad("rect", 20, 0, width_mm=10.0, height_mm=6.0),
+            Pad("circle", 0, 30, diameter_mm=10.0),
+        ),
+    )
+    base = g.footprint(1.0, 0.0)
+    np.testing.assert_array_equal(g.footprint(1.0, 90.0), np.rot90(base, -1))
+    np.testing.assert_array_equal(g.footprint(1.0, 180.0), np.rot90(base, 2))
+    np.testing.assert_array_equal(g.footprint(1.0, 270.0), np.rot90(base, 1))

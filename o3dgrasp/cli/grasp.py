@@ -178,7 +178,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         const="rerun+http://127.0.0.1:9876/proxy",
         metavar="URL",
         help="stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy)",
-)
+    )
     p.add_argument(
         "--report",
         metavar="DIR",
