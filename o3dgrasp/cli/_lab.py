@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import InvalidInputError
+from ._options import add_heatmap_options, add_mass_option, add_projection_options
 
 VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")  # o3dgrasp.projection.VIEW_NAMES
 
@@ -20,50 +21,12 @@ def add_geometry_options(p: argparse.ArgumentParser, *, weights: bool = True) ->
         default="+z",
         help="the view the measurement points lie on (default +z, the top view)",
     )
-    p.add_argument(
-        "--units",
-        choices=("mm", "m", "in"),
-        default="mm",
-        help="the part file's length unit; CSV coordinates are in it too (default mm)",
+    add_projection_options(
+        p, units_help="the part file's length unit; CSV coordinates are in it too (default mm)"
     )
-    p.add_argument(
-        "--pixel-size",
-        type=float,
-        default=1.0,
-        metavar="MM",
-        help="projection pixel size in mm (default 1.0)",
-    )
-    p.add_argument(
-        "--views",
-        choices=("principal", "world"),
-        default="principal",
-        help="view axes: the part's principal frame (default) or the file's own axes",
-    )
-    p.add_argument(
-        "--min-view-fraction",
-        type=float,
-        default=0.6,
-        metavar="F",
-        help="discard views with fewer valid pixels than F x the largest view's (default 0.6)",
-    )
+    add_mass_option(p)
     if weights:
-        p.add_argument(
-            "--weights",
-            metavar="og=..,ow=..,cog=..,s=..",
-            help="heatmap weights (default og=1.8,ow=0.01,cog=1.5,s=0.5)",
-        )
-        p.add_argument(
-            "--cog",
-            choices=("mass", "projection"),
-            default="mass",
-            help="centre of gravity: 3-D centre of mass (default) or the paper's pixel centroid",
-        )
-        p.add_argument(
-            "--smoothness",
-            choices=("plane", "paper"),
-            default="plane",
-            help="smoothness: RMS plane residual (default) or the paper's mean height difference",
-        )
+        add_heatmap_options(p)
 
 
 def settings_from(args: argparse.Namespace, *, weights=None):
@@ -78,6 +41,7 @@ def settings_from(args: argparse.Namespace, *, weights=None):
         min_view_fraction=args.min_view_fraction,
         cog=getattr(args, "cog", "mass"),
         smoothness=getattr(args, "smoothness", "plane"),
+        mass_kg=args.mass,
     )
 
 

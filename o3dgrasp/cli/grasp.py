@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ..errors import InvalidInputError
+from ._options import add_heatmap_options, add_mass_option, add_projection_options
 
 HELP = "generate and rank grasps on a part for one or more grippers"
 
@@ -60,12 +61,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="gripper file (repeat for several; the best is selected)",
     )
     p.add_argument("--out", "-o", metavar="FILE.json", help="write all grasps as JSON (atomically)")
-    p.add_argument(
-        "--units",
-        choices=("mm", "m", "in"),
-        default="mm",
-        help="the part file's length unit (default mm)",
-    )
+    add_projection_options(p, units_help="the part file's length unit (default mm)")
     p.add_argument(
         "--source",
         metavar="NAME",
@@ -81,50 +77,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="option for the geometry source, e.g. sensor=-z for a scan (repeatable)",
     )
     p.add_argument(
-        "--pixel-size",
-        type=float,
-        default=1.0,
-        metavar="MM",
-        help="projection pixel size in mm (default 1.0)",
-    )
-    p.add_argument(
         "--grid",
         type=_grid,
         default=(10.0, 10.0),
         metavar="MM|WxH",
         help="grasp grid cell in mm (default 10)",
     )
-    p.add_argument(
-        "--views",
-        choices=("principal", "world"),
-        default="principal",
-        help="view axes: the part's principal frame (default) or the file's own axes",
-    )
-    p.add_argument(
-        "--weights",
-        metavar="og=..,ow=..,cog=..,s=..",
-        help="heatmap weights (default og=1.8,ow=0.01,cog=1.5,s=0.5)",
-    )
+    add_heatmap_options(p)
     p.add_argument("--max-grasps", type=int, metavar="N", help="keep at most N grasps per gripper")
-    p.add_argument(
-        "--min-view-fraction",
-        type=float,
-        default=0.6,
-        metavar="F",
-        help="discard views with fewer valid pixels than F x the largest view's (default 0.6)",
-    )
-    p.add_argument(
-        "--cog",
-        choices=("mass", "projection"),
-        default="mass",
-        help="centre of gravity: 3-D centre of mass (default) or the paper's pixel centroid",
-    )
-    p.add_argument(
-        "--smoothness",
-        choices=("plane", "paper"),
-        default="plane",
-        help="smoothness: RMS plane residual (default) or the paper's mean height difference",
-    )
     p.add_argument(
         "--angle-step",
         type=float,
@@ -138,12 +98,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="G_CM3",
         help="part material density for its mass (default 7.85, steel)",
     )
-    p.add_argument(
-        "--mass",
-        type=float,
-        metavar="KG",
-        help="part mass, instead of volume x density (needed for open meshes)",
-    )
+    add_mass_option(p)
     p.add_argument(
         "--accel",
         type=float,
