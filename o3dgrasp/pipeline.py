@@ -337,6 +337,9 @@ def _fuse(
             if r["candidates"].any()
         ]
         maxima[key] = max(peaks, default=0.0)
+    # H_s is already an absolute score (1 = flat within the compliance): dividing it by its
+    # maximum would make a part that is rough everywhere look perfectly smooth somewhere.
+    maxima["s"] = 1.0
     for r in raw:
         if r["candidates"].any():
             paper = w.og * r["overlap_gripper"] + w.ow * r["overlap_workpiece"]
