@@ -214,6 +214,17 @@ def tables(rows: dict, cli: dict, help_s: float, runs: int) -> str:
             + " | ".join(cells)
             + f" | {whole} | {peak:.0f} MB | {' + '.join(map(str, r['grasps']))} |"
         )
+    off, on = cli.get("plate, 2 pads, 1.0 mm"), cli.get("plate, 2 pads, 1.0 mm, --rrd")
+    if off and on:
+        logged = rows["plate, 2 pads, 1.0 mm, --rrd"]["median_s"]["recording"]
+        lines += [
+            "",
+            (
+                f"Rerun recording (`--rrd`, docs/recording.md): whole run {off['wall_s']:.2f} s -> "
+                f"{on['wall_s']:.2f} s ({100 * (on['wall_s'] / off['wall_s'] - 1):+.0f} %, allowed +50 %);"
+                f" logging and writing the file take {logged * 1000:.0f} ms, the rest is importing rerun."
+            ),
+        ]
     lines += [
         "",
         "Orientation (cups_4: 90° symmetric, 6 angles; magnet_rect: 180°, 12 angles):",
