@@ -13,8 +13,11 @@ from ._options import add_heatmap_options, add_mass_option, add_projection_optio
 VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")  # o3dgrasp.projection.VIEW_NAMES
 
 
-def add_geometry_options(p: argparse.ArgumentParser, *, weights: bool = True) -> None:
-    """The options that decide how the part is projected and its heatmaps computed."""
+def add_geometry_options(
+    p: argparse.ArgumentParser, *, weights: bool = True, heatmaps: bool = True
+) -> None:
+    """The options that decide how the part is projected and (*heatmaps*) its heatmaps
+    computed, with (*weights*) or without --weights."""
     p.add_argument(
         "--view",
         choices=VIEW_NAMES,
@@ -25,8 +28,8 @@ def add_geometry_options(p: argparse.ArgumentParser, *, weights: bool = True) ->
         p, units_help="the part file's length unit; CSV coordinates are in it too (default mm)"
     )
     add_mass_option(p)
-    if weights:
-        add_heatmap_options(p)
+    if heatmaps:
+        add_heatmap_options(p, weights=weights)
 
 
 def settings_from(args: argparse.Namespace, *, weights=None):

@@ -33,13 +33,14 @@ def add_projection_options(p: argparse.ArgumentParser, *, units_help: str) -> No
     )
 
 
-def add_heatmap_options(p: argparse.ArgumentParser) -> None:
-    """How the heatmaps are computed and fused: --weights, --cog, --smoothness."""
-    p.add_argument(
-        "--weights",
-        metavar="og=..,ow=..,cog=..,s=..",
-        help="heatmap weights (default og=1.8,ow=0.01,cog=1.5,s=0.5)",
-    )
+def add_heatmap_options(p: argparse.ArgumentParser, *, weights: bool = True) -> None:
+    """How the heatmaps are computed and fused: --cog, --smoothness and (*weights*) --weights."""
+    if weights:
+        p.add_argument(
+            "--weights",
+            metavar="og=..,ow=..,cog=..,s=..",
+            help="heatmap weights (default og=1.8,ow=0.01,cog=1.5,s=0.5)",
+        )
     p.add_argument(
         "--cog",
         choices=("mass", "projection"),

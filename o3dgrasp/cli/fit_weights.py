@@ -63,18 +63,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the leave-one-part-out figure (default: the --out name with .png)",
     )
     add_geometry_options(p, weights=False)
-    p.add_argument(
-        "--cog",
-        choices=("mass", "projection"),
-        default="mass",
-        help="centre of gravity: 3-D centre of mass (default) or the paper's pixel centroid",
-    )
-    p.add_argument(
-        "--smoothness",
-        choices=("plane", "paper"),
-        default="plane",
-        help="smoothness: RMS plane residual (default) or the paper's mean height difference",
-    )
     p.set_defaults(run=run)
 
 

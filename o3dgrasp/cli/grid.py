@@ -50,7 +50,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also keep points where the pad would hit higher material (left out by default)",
     )
-    add_geometry_options(p, weights=False)
+    add_geometry_options(p, heatmaps=False)
     p.set_defaults(run=run)
 
 
