@@ -8,7 +8,9 @@ the main faces and its axes come back permuted and sign-flipped between calls.  
    the group with the most area within a 10 degree cone wins, and its axis is refined as
    the principal eigenvector of the area-weighted normal scatter inside that cone;
 2. in-plane axes: the minimum-area rectangle of the part's outline (convex hull of the
-   vertices projected on the plane normal to z, rotating calipers); x along its long side;
+   vertices projected on the plane normal to z, rotating calipers); x along its long side
+   (among equal rectangles or a square's two sides: the one closest to the major axis of
+   the part's surface area, so that the choice moves with the part);
 3. signs, deterministic and intrinsic to the part: z points away from the side where the
    centre of gravity lies (features stand up towards +z); x likewise along the
    rectangle's long side; y = z x x.  Where the centre
@@ -51,7 +53,7 @@ def principal_frame(
     size = float(np.ptp(v, axis=0).max()) or 1.0
     z = _dominant_normal(v, triangles)
     z = _fix_sign(z, v @ z, float(cog @ z), size)
-    x = _min_area_rectangle_axis(v, z)
+    x = _min_area_rectangle_axis(v, z, triangles=triangles)
     x = _fix_sign(x, v @ x, float(cog @ x), size)
     y = np.cross(z, x)
     m = np.eye(4)
@@ -88,7 +90,11 @@ def _dominant_normal(v: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return axis if axis @ best >= 0 else -axis
 
 
-def _min_area_rectangle_axis(v: np.ndarray, z: np.ndarray) -> np.ndarray:
+def _min_area_rectangle_axis(
+    v: np.ndarray, z: np.ndarray, *, triangles: np.ndarray | None = None
+) -> np.ndarray:
+    """In-plane x axis of the points *v* seen along *z* (ties: see :func:`_intrinsic_choice`,
+    weighting triangle centres by area, or the points themselves when there are none)."""
     from scipy.spatial import ConvexHull
 
     helper = np.eye(3)[int(np.argmin(np.abs(z)))]
@@ -104,14 +110,43 @@ def _min_area_rectangle_axis(v: np.ndarray, z: np.ndarray) -> np.ndarray:
     w = hull @ np.stack([-s, c])
     extent_u, extent_w = np.ptp(u, axis=0), np.ptp(w, axis=0)
     area = extent_u * extent_w
-    # Among (numerically) equal rectangles take the smallest angle: deterministic.
-    candidates = np.flatnonzero(area <= area.min() * (1 + 1e-9))
-    k = candidates[np.argmin(angles[candidates])]
-    direction = np.array([c[k], s[k]])
-    if extent_w[k] > extent_u[k] * (1 + 1e-9):
-        direction = np.array([-s[k], c[k]])  # x along the long side
+    # x along each candidate rectangle's long side; a square offers both of its sides.
+    options = []
+    for k in np.flatnonzero(area <= area.min() * (1 + 1e-9)):
+        along, across = np.array([c[k], s[k]]), np.array([-s[k], c[k]])
+        if extent_u[k] > extent_w[k] * (1 + 1e-9):
+            options.append(along)
+        elif extent_w[k] > extent_u[k] * (1 + 1e-9):
+            options.append(across)
+        else:
+            options += [along, across]
+    if triangles is None:
+        centres, weights = pts, np.ones(len(pts))
+    else:
+        centres, weights = pts[triangles].mean(axis=1), _areas(v, triangles)
+    direction = _intrinsic_choice(np.array(options), centres, weights)
     x = direction[0] * e1 + direction[1] * e2
     return _unit(x)
+
+
+def _intrinsic_choice(options: np.ndarray, centres: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """Among equally good in-plane directions (a square's sides, a hexagon's rectangles),
+    the one closest to the major axis of the part's area distribution, so that the choice
+    moves with the part; only a part whose area is isotropic too falls back to the file's
+    axes (the smallest angle)."""
+    if len(options) > 1:
+        offsets = centres - (areas[:, None] * centres).sum(axis=0) / areas.sum()
+        inertia = (offsets * areas[:, None]).T @ offsets
+        values, vectors = np.linalg.eigh(inertia)
+        if values[1] - values[0] > 1e-6 * max(values[1], 1e-300):
+            return options[int(np.argmax(np.abs(options @ vectors[:, 1])))]
+    angles = np.arctan2(options[:, 1], options[:, 0]) % np.pi
+    return options[int(np.argmin(angles))]
+
+
+def _areas(v: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    e1, e2 = v[triangles[:, 1]] - v[triangles[:, 0]], v[triangles[:, 2]] - v[triangles[:, 0]]
+    return 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
 
 
 def _fix_sign(axis: np.ndarray, coords: np.ndarray, cog: float, size: float) -> np.ndarray:

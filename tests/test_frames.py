@@ -65,3 +65,16 @@ def test_l_bracket_top_axis_points_towards_the_flange():
     frame = _frame(v, t)
     np.testing.assert_allclose(frame[:3, 2], [0, 0, 1], atol=1e-12)
     np.testing.assert_allclose(abs(frame[:3, 0] @ [0, 1, 0]), 1.0, atol=1e-12)
+
+
+def test_a_square_plate_gets_the_same_in_plane_axes_in_any_pose():
+    # Both sides of a square outline are minimum-area rectangles: the tie is broken by the
+    # major axis of the part's area (asymmetric holes), not by the file's axes.
+    v, t = shapes.plate_with_holes(
+        size_xy=(200, 200), holes=[(50, 60, 30), (140, 130, 20), (160, 40, 12)]
+    )
+    base = _frame(v, t)
+    for seed in range(8):
+        move = shapes.random_rigid_transform(seed)
+        moved = _frame(shapes.transform_vertices(v, move), t)
+        np.testing.assert_allclose(moved[:3, 0], move[:3, :3] @ base[:3, 0], atol=1e-9)

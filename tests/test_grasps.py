@@ -53,9 +53,7 @@ def test_the_grid_is_centred_on_the_part():
     mask[:, :] = True
     assert bbox_center_mm(mask, 1.0) == (12.5, 7.5)
     score = np.zeros(mask.shape)
-    _, cols = cell_maxima(
-        score, mask, pixel_size_mm=1.0, grid_mm=(5.0, 5.0), center_mm=(12.5, 7.5)
-    )
+    _, cols = cell_maxima(score, mask, pixel_size_mm=1.0, grid_mm=(5.0, 5.0), center_mm=(12.5, 7.5))
     # cells [0, 5), [5, 10), [10, 15) (centred on 12.5), …: ties go to each cell's first column
     assert sorted(set(cols.tolist())) == [0, 5, 10, 15, 20]
 

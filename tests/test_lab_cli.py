@@ -46,7 +46,11 @@ def test_grid_writes_the_points_and_a_picture(tmp_path, capsys):
     sample = [",".join(row.split(",")[:7]) for row in Path(SAMPLE).read_text().splitlines()]
     assert lines[1:] == sample[1:]
     xyz = np.array([[float(v) for v in row.split(",")[1:4]] for row in lines[1:]])
-    np.testing.assert_allclose(np.unique(np.diff(np.unique(xyz[:, 0]))), 15.0)
+    # On a square grid every point's nearest neighbour is exactly one spacing away
+    # (the grid follows the part's principal axes, not necessarily the file's).
+    d = np.linalg.norm(xyz[:, None] - xyz[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    np.testing.assert_allclose(d.min(axis=1), 15.0, atol=2e-4)  # CSV has 4 decimals
     width, height = _png_size(tmp_path / "points.png")
     assert width > 800 and height > 600
 
