@@ -10,7 +10,7 @@ the main faces and its axes come back permuted and sign-flipped between calls.  
 2. in-plane axes: the minimum-area rectangle of the part's outline (convex hull of the
    vertices projected on the plane normal to z, rotating calipers); x along its long side
    (among equal rectangles or a square's two sides: the one closest to the major axis of
-   the part's surface area, so that the choice moves with the part);
+   the area of the faces along z, so that the choice moves with the part);
 3. signs, deterministic and intrinsic to the part: z points away from the side where the
    centre of gravity lies (features stand up towards +z); x likewise along the
    rectangle's long side; y = z x x.  Where the centre
@@ -53,7 +53,14 @@ def principal_frame(
     size = float(np.ptp(v, axis=0).max()) or 1.0
     z = _dominant_normal(v, triangles)
     z = _fix_sign(z, v @ z, float(cog @ z), size)
-    x = _min_area_rectangle_axis(v, z, triangles=triangles)
+    # The faces along the top axis (a sheet's two sides) break ties between equal outline
+    # rectangles: the same area a scan from above sees.
+    normals = np.cross(
+        v[triangles[:, 1]] - v[triangles[:, 0]], v[triangles[:, 2]] - v[triangles[:, 0]]
+    )
+    lengths = np.linalg.norm(normals, axis=1)
+    flat = np.abs(normals @ z) >= np.cos(np.radians(_CONE_DEG)) * np.maximum(lengths, 1e-300)
+    x = _min_area_rectangle_axis(v, z, triangles=triangles[flat])
     x = _fix_sign(x, v @ x, float(cog @ x), size)
     y = np.cross(z, x)
     m = np.eye(4)
