@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InvalidInputError
-from .settings import UNITS_TO_MM
+from .settings import UNITS_TO_MM, check_units
 
 __all__ = ["Part", "load_part", "make_part", "mesh_properties"]
 
@@ -135,10 +135,7 @@ def make_part(
         Unknown units, NaN/inf vertices, no triangles, out-of-range indices, or no
         triangle with a non-zero area.
     """
-    if units not in UNITS_TO_MM:
-        raise InvalidInputError(
-            f"unknown units {units!r} (expected one of {', '.join(UNITS_TO_MM)})"
-        )
+    check_units(units)
     vertices = np.asarray(vertices, dtype=np.float64)
     triangles = np.asarray(triangles, dtype=np.int64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
@@ -232,10 +229,7 @@ def load_part(
     from .settings import _positive
     from .sources import LoadOptions, read_geometry
 
-    if units not in UNITS_TO_MM:
-        raise InvalidInputError(
-            f"unknown units {units!r} (expected one of {', '.join(UNITS_TO_MM)})"
-        )
+    check_units(units)
     load_options = LoadOptions(
         units=units,
         pixel_size_mm=_positive("pixel_size_mm", pixel_size_mm),

@@ -20,6 +20,15 @@ COG_MODES = ("mass", "projection")
 SMOOTHNESS_MODES = ("plane", "paper")
 
 
+def check_units(units: str) -> str:
+    """Return *units* if it is a known length unit, else raise :class:`InvalidInputError`."""
+    if units not in UNITS_TO_MM:
+        raise InvalidInputError(
+            f"unknown units {units!r} (expected one of {', '.join(UNITS_TO_MM)})"
+        )
+    return units
+
+
 def _positive(name: str, value: float) -> float:
     try:
         number = float(value)

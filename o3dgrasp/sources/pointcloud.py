@@ -27,7 +27,7 @@ import numpy as np
 
 from .._open3d import captured_native_output, import_open3d
 from ..errors import InvalidInputError, SourceError
-from ..settings import UNITS_TO_MM
+from ..settings import UNITS_TO_MM, check_units
 from . import Geometry, LoadOptions
 from .headers import pcd_header, ply_elements
 from .mesh import check_readable
@@ -343,10 +343,7 @@ def points_to_geometry(
     """
     from .heightfield import heightfield_mesh
 
-    if units not in UNITS_TO_MM:
-        raise InvalidInputError(
-            f"unknown units {units!r} (expected one of {', '.join(UNITS_TO_MM)})"
-        )
+    check_units(units)
     px = float(pixel_size_mm)
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
