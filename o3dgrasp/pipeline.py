@@ -38,7 +38,7 @@ class ViewHeatmaps:
     ``overlap_gripper``/``overlap_workpiece`` the fractions H_og/H_ow, ``cog`` H_cog
     (mm), ``roughness_mm`` the raw smoothness measure, ``smoothness`` H_s in [0, 1];
     ``normalised`` holds H~_og, H~_ow, H~_cog, H~_s (each divided by its maximum over the
-    candidates of all kept views and angles) and ``combined`` H_c.  ``candidates`` are the
+    part pixels of all kept views and angles; H~_s = H_s) and ``combined`` H_c.  ``candidates`` are the
     pixels that may become grasps: anchor on the part and, at some angle, no collision.
     """
 
@@ -299,7 +299,7 @@ def _fuse(
     plan: _AnglePlan,
     settings: Settings,
 ) -> tuple[list[ViewHeatmaps], float]:
-    """Normalise each heatmap by its maximum over all candidates of all views and angles
+    """Normalise each heatmap by its maximum over the part pixels of all views and angles
     (eq. 4), combine them, and keep each pixel's best angle.
 
     Returns the per-view maps and the gripper's selection score (paper 4.1).
@@ -332,9 +332,9 @@ def _fuse(
     maxima, selection = {}, 0.0
     for key, name in _NORMALISED.items():
         peaks = [
-            np.nanmax(np.broadcast_to(r[name], r["candidates"].shape)[r["candidates"]])
-            for r in raw
-            if r["candidates"].any()
+            np.nanmax(np.broadcast_to(r[name], r["candidates"].shape)[:, view.mask])
+            for view, r in zip(views, raw, strict=True)
+            if view.mask.any()
         ]
         maxima[key] = max(peaks, default=0.0)
     # H_s is already an absolute score (1 = flat within the compliance): dividing it by its

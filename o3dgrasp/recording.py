@@ -565,7 +565,9 @@ class _Scene:
             lo, hi = ranges[name]
             lines.append(f"| `{name}` | {meaning[name]} | {lo:.4g} .. {hi:.4g} |")
         for name in NORMALISED_HEATMAPS:
-            lines.append(f"| `normalised/{name}` | {name} / its max over all candidates | 0 .. 1 |")
+            lines.append(
+                f"| `normalised/{name}` | {name} / its max over the part (H_s: itself) | 0 .. 1 |"
+            )
         lines.append(f"| `H_c` | combined heatmap (eq. 4) | 0 .. {top:.4g} |")
         lines.append("| `candidates` | 1 candidate, 2 collision, 0 off the part | classes |")
         return "\n".join(lines) + "\n"
