@@ -115,6 +115,16 @@ def is_closed(triangles: np.ndarray) -> bool:
     return bool(np.isin(forward, backward, assume_unique=True).all())
 
 
+def reject_non_finite(points: np.ndarray, *, path: str, what: str) -> None:
+    """Raise :class:`InvalidInputError` naming how many rows of (N, 3) *points* are NaN/inf."""
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        raise InvalidInputError(
+            f"{path}: {int(bad.sum())} {what} have NaN or infinite coordinates "
+            f"(first at index {int(np.flatnonzero(bad)[0])})"
+        )
+
+
 def make_part(
     vertices: np.ndarray,
     triangles: np.ndarray,
@@ -142,12 +152,7 @@ def make_part(
         raise InvalidInputError(f"{path}: the mesh has no vertices")
     if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
         raise InvalidInputError(f"{path}: the mesh has no triangles")
-    bad = ~np.isfinite(vertices).all(axis=1)
-    if bad.any():
-        raise InvalidInputError(
-            f"{path}: {int(bad.sum())} vertices have NaN or infinite coordinates "
-            f"(first at index {int(np.flatnonzero(bad)[0])})"
-        )
+    reject_non_finite(vertices, path=path, what="vertices")
     if triangles.min() < 0 or triangles.max() >= len(vertices):
         raise InvalidInputError(f"{path}: triangle indices out of range")
     unique, inverse = np.unique(vertices, axis=0, return_inverse=True)

@@ -48,6 +48,19 @@ def settings_from(args: argparse.Namespace, *, weights=None):
     )
 
 
+def add_set_arguments(p: argparse.ArgumentParser) -> None:
+    """The measurement sets: PART with --gripper and --measurements, or PART:GRIPPER:CSV …
+    (read back by :func:`parse_sets`)."""
+    p.add_argument(
+        "sets",
+        nargs="+",
+        metavar="PART | PART:GRIPPER:CSV",
+        help="the part (with --gripper and --measurements), or measurement sets",
+    )
+    p.add_argument("--gripper", "-g", metavar="G.toml", help="gripper file (with one PART)")
+    p.add_argument("--measurements", "-m", metavar="CSV", help="measurement file (with one PART)")
+
+
 def parse_sets(args: argparse.Namespace, command: str) -> list[tuple[str, str, str]]:
     """``(part, gripper, csv)`` triples from ``PART --gripper G --measurements CSV`` or
     from ``PART:GRIPPER:CSV`` arguments."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._lab import Loader, add_geometry_options, parse_sets, settings_from
+from ._lab import Loader, add_geometry_options, add_set_arguments, parse_sets, settings_from
 
 HELP = "correlate a heatmap with measured vacuum pressure (the paper's Table 1)"
 # The keys of o3dgrasp.lab.HEATMAPS (not imported here: it needs numpy).
@@ -40,14 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "--measurements samples/measurements/hex_plate_pad_small.csv"
         ),
     )
-    p.add_argument(
-        "sets",
-        nargs="+",
-        metavar="PART | PART:GRIPPER:CSV",
-        help="the part (with --gripper and --measurements), or measurement sets",
-    )
-    p.add_argument("--gripper", "-g", metavar="G.toml", help="gripper file (with one PART)")
-    p.add_argument("--measurements", "-m", metavar="CSV", help="measurement file (with one PART)")
+    add_set_arguments(p)
     p.add_argument(
         "--heatmap",
         choices=HEATMAP_NAMES,

@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ._lab import Loader, add_geometry_options, parse_sets, settings_from
+from ._lab import Loader, add_geometry_options, add_set_arguments, parse_sets, settings_from
 
 HELP = "fit the combined-heatmap weights to measured pressure of several parts"
 
@@ -30,14 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "--out weights.json"
         ),
     )
-    p.add_argument(
-        "sets",
-        nargs="+",
-        metavar="PART:GRIPPER:CSV",
-        help="measurement sets (or one PART with --gripper and --measurements)",
-    )
-    p.add_argument("--gripper", "-g", metavar="G.toml", help="gripper file (with one PART)")
-    p.add_argument("--measurements", "-m", metavar="CSV", help="measurement file (with one PART)")
+    add_set_arguments(p)
     p.add_argument(
         "--start",
         metavar="og=..,ow=..,cog=..,s=..",

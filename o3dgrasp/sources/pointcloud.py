@@ -27,6 +27,7 @@ import numpy as np
 
 from .._open3d import captured_native_output, import_open3d
 from ..errors import InvalidInputError, SourceError
+from ..part import reject_non_finite
 from ..settings import UNITS_TO_MM, check_units
 from . import Geometry, LoadOptions
 from .headers import pcd_header, ply_elements
@@ -348,12 +349,7 @@ def points_to_geometry(
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise SourceError(f"{path}: the point cloud is empty (no points)")
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
-        raise InvalidInputError(
-            f"{path}: {int(bad.sum())} points have NaN or infinite coordinates "
-            f"(first at index {int(np.flatnonzero(bad)[0])})"
-        )
+    reject_non_finite(pts, path=path, what="points")
     if len(pts) < MIN_POINTS:
         raise InvalidInputError(
             f"{path}: {len(pts)} points are too few for a surface at {px:g} mm pixels "
