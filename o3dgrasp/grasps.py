@@ -92,18 +92,28 @@ def cell_maxima(
     pixel_size_mm: float,
     grid_mm: tuple[float, float],
     center_mm: tuple[float, float],
+    tolerance: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Best candidate pixel of every grid cell.
+    """The grasp pixel of every grid cell: the middle of the cell's near-best pixels.
 
     The grid of ``grid_mm = (g_w, g_h)`` cells is centred on *center_mm* (the centre of the
     view's part bounding box, pixel frame): one cell is centred there, so a part that is
-    turned half a turn, or seen in a mirrored view, gets the same cells.  Ties go to the
-    lowest (row, col).
+    turned half a turn, or seen in a mirrored view, gets the same cells.
+
+    A cell's *near-best* pixels are its candidates scoring within *tolerance* of the
+    cell's best.  Each weighs ``1 - (best - score) / tolerance`` (1 at the best, 0 at the
+    tolerance; all 1 if *tolerance* is 0, when only exact ties are near-best), and the
+    pick is the near-best pixel nearest their weighted centroid; ties go to the higher
+    score, then the lowest (row, col).  On a plateau or a ridge of equal scores the pick
+    is then its middle, not its first corner in raster order, and it moves little when
+    noise reshapes the scores (a weight fades in from 0 at the tolerance).
 
     Parameters
     ----------
     score : (H, W) float
     candidates : (H, W) bool
+    tolerance : float
+        >= 0, in units of *score*.
 
     Returns
     -------
@@ -114,12 +124,30 @@ def cell_maxima(
     if len(rows) == 0:
         return rows, cols
     cell = grid_cells(rows, cols, pixel_size_mm=pixel_size_mm, grid_mm=grid_mm, center_mm=center_mm)
+    s = np.asarray(score, dtype=np.float64)[rows, cols]
+    n_cells = int(cell.max()) + 1
+    best = np.full(n_cells, -np.inf)
+    np.maximum.at(best, cell, s)
+    if tolerance > 0:
+        weight = 1.0 - (best[cell] - s) / tolerance
+    else:
+        weight = np.where(s == best[cell], 1.0, 0.0)
+    near = weight > 0
+    rows, cols, cell, weight = rows[near], cols[near], cell[near], weight[near]
+    total = np.bincount(cell, weight, minlength=n_cells)
+    total = np.where(total > 0, total, 1.0)  # cells without candidates
+    mid_r = np.bincount(cell, weight * rows, minlength=n_cells) / total
+    mid_c = np.bincount(cell, weight * cols, minlength=n_cells) / total
+    # Rounded so that pixels equidistant from the centroid tie exactly, whatever the
+    # rounding of the sums; then the higher score wins, which a mirrored view (whose
+    # (row, col) order runs the other way) agrees with.
+    d2 = np.round((rows - mid_r[cell]) ** 2 + (cols - mid_c[cell]) ** 2, 9)
     linear = rows * score.shape[1] + cols
-    order = np.lexsort((linear, -score[rows, cols], cell))
+    order = np.lexsort((linear, -s[near], d2, cell))
     first = np.ones(len(order), bool)
     first[1:] = cell[order][1:] != cell[order][:-1]
-    best = order[first]
-    return rows[best], cols[best]
+    pick = order[first]
+    return rows[pick], cols[pick]
 
 
 def grid_cells(

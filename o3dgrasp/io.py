@@ -125,6 +125,7 @@ def result_to_dict(result: GraspResult) -> dict:
             "length_unit": "mm",
             "pixel_size": settings.pixel_size_mm,
             "grid": list(settings.grid_mm),
+            "pick_tolerance": settings.pick_tolerance,
             "weights": settings.weights.as_dict(),
             "views": settings.views,
             "min_view_fraction": settings.min_view_fraction,

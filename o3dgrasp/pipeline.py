@@ -61,15 +61,18 @@ class ViewHeatmaps:
 class CellPicks:
     """The grid step of one view (paper 4.2), kept for recording and debugging.
 
-    ``rows``/``cols`` are the best candidate pixel of every non-empty grid cell; ``kept``
-    says which of them survived the spacing filter (the others were closer than g_w / 2
-    to a better one).
+    ``rows``/``cols`` are the pick of every non-empty grid cell
+    (:func:`~o3dgrasp.grasps.cell_maxima`); ``kept`` says which of them survived the
+    spacing filter (the others were closer than g_w / 2 to a better one).  ``center_mm``
+    is the (x, y) the grid is centred on, in the view's pixel frame: the centre of the
+    part's bounding box in the view.
     """
 
     view: str
     rows: np.ndarray
     cols: np.ndarray
     kept: np.ndarray
+    center_mm: tuple[float, float]
 
 
 @dataclass(frozen=True, slots=True)
@@ -395,18 +398,20 @@ def _cell_picks(
     px = settings.pixel_size_mm
     picks = []
     for view, m in zip(views, maps, strict=True):
+        center = bbox_center_mm(view.mask, px)
         r, c = cell_maxima(
             m.combined,
             m.candidates,
             pixel_size_mm=px,
             grid_mm=settings.grid_mm,
-            center_mm=bbox_center_mm(view.mask, px),
+            center_mm=center,
+            tolerance=settings.pick_tolerance * settings.weights.total,
         )
         xy = np.stack([(c + 0.5) * px, (r + 0.5) * px], axis=1)
         keep = spacing_filter(xy, m.combined[r, c], min_distance_mm=settings.grid_mm[0] / 2)
         kept = np.zeros(len(r), bool)
         kept[keep] = True
-        picks.append(CellPicks(m.view, r, c, kept))
+        picks.append(CellPicks(m.view, r, c, kept, center))
     return tuple(picks)
 
 

@@ -382,14 +382,17 @@ class _Scene:
 
     def cells(self) -> None:
         gw, gh = self.result.settings.grid_mm
-        self.step("cells", f"best candidate pixel per {gw:g} x {gh:g} mm grid cell")
+        self.step(
+            "cells", f"each {gw:g} x {gh:g} mm grid cell's pick: the middle of its near-best pixels"
+        )
         rr = self.rr
         for key, r in zip(self.keys, self.result.grippers, strict=True):
             for m, picks in zip(r.heatmaps, r.cells, strict=True):
                 base = ("grippers", key, "views", view_key(m.view), "H_c")
                 h, w = m.combined.shape
-                xs = np.arange(0.0, w * self.px + 1e-9, gw) / self.px
-                ys = np.arange(0.0, h * self.px + 1e-9, gh) / self.px
+                cx, cy = picks.center_mm
+                xs = _cell_edges(cx, gw, w * self.px) / self.px
+                ys = _cell_edges(cy, gh, h * self.px) / self.px
                 strips = [[[x, 0.0], [x, h]] for x in xs] + [[[0.0, y], [w, y]] for y in ys]
                 self.log(
                     self.p(*base, "grid"),
@@ -649,6 +652,12 @@ class _Scene:
             rr.AnyValues(units=part.units, part=part.path, version=__version__),
             static=True,
         )
+
+
+def _cell_edges(center_mm: float, cell_mm: float, length_mm: float) -> np.ndarray:
+    """Edges (mm) of grid cells centred on *center_mm* that fall inside ``[0, length_mm]``."""
+    first = center_mm - (np.floor(center_mm / cell_mm + 0.5) - 0.5) * cell_mm
+    return np.arange(first, length_mm + 1e-9, cell_mm)
 
 
 def _xy(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

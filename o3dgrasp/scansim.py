@@ -117,9 +117,8 @@ class Agreement:
     position_mm : float
         Over the scan's top grasps, the largest distance to the nearest CAD grasp
         position whose approach is within ``angle_limit_deg`` (inf if none is).  CAD
-        grasp positions are every pixel the CAD run rates as good as its pick in that
-        grid cell (within ``tie``), and their half-turn images on a part that looks the
-        same turned half a turn about its top axis (see :func:`compare_runs`).
+        grasp positions are every pixel the CAD run's pick rule treats as near-best in
+        its grid cell (see :func:`compare_runs`).
     angle_deg : float
         Over the same grasps, the largest approach angle to that CAD position.
     strict_position_mm, strict_angle_deg : float
@@ -246,19 +245,22 @@ def compare_runs(
     towards_sensor=(0.0, 0.0, 1.0),
     top: int = 5,
     angle_limit_deg: float = 3.0,
-    tie: float = 0.01,
+    tie: float | None = None,
 ) -> list[Agreement]:
     """Agreement of a scan's :class:`~o3dgrasp.pipeline.GraspResult` with the CAD's.
 
     Both runs must use the same grippers and settings (grippers are matched by name);
     get the CAD run from :func:`cad_run_like` to compare like with like.
 
-    A grasp is the best pixel of its grid cell, and that best is often a tie: on a ring
-    around a central hole, or along an edge, many pixels score the same within a
-    rounding.  The CAD's pick among them is arbitrary, so every pixel of the cell
-    scoring within *tie* (of H_c, whose maximum is the sum of the weights) of the
-    cell's best counts as a CAD grasp position.
+    A grasp is the middle of its grid cell's near-best pixels, those within the pick
+    tolerance of the cell's best (:func:`~o3dgrasp.grasps.cell_maxima`).  Where many
+    pixels score alike (a ring around a central hole, an edge at one distance from the
+    centre of gravity) a scan's noise reshapes that set, so every near-best pixel of a
+    CAD cell counts as a CAD grasp position: those within *tie* (of H_c; default the
+    CAD run's own pick tolerance) of the cell's best.
     """
+    if tie is None:
+        tie = cad.settings.pick_tolerance * cad.settings.weights.total
     cad_top, scan_top = top_view(cad, towards_sensor), top_view(scan, towards_sensor)
     cad_view, scan_view = cad.views[cad_top], scan.views[scan_top]
     rows, cols = np.nonzero(cad_view.mask)
@@ -282,7 +284,8 @@ def compare_runs(
             chosen,
             angle_limit_deg,
         )
-        positions, approaches = _equivalent_positions(cad, cad_view, cad_maps, tie)
+        cad_picks = next(p for p in cad_g.cells if p.view == cad_view.name)
+        positions, approaches = _equivalent_positions(cad, cad_view, cad_maps, cad_picks, tie)
         loose = _grasp_match(positions, approaches, chosen, angle_limit_deg)
         out.append(
             Agreement(
@@ -299,20 +302,19 @@ def compare_runs(
     return out
 
 
-def _equivalent_positions(cad, view, maps, tie: float) -> tuple[np.ndarray, np.ndarray]:
-    """Positions and approaches of the pixels as good as their grid cell's best (within *tie*)."""
-    from .grasps import bbox_center_mm, grid_cells
+def _equivalent_positions(cad, view, maps, picks, tie: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and approaches of the pixels within *tie* of their grid cell's best."""
+    from .grasps import grid_cells
 
-    px = cad.settings.pixel_size_mm
     rows, cols = np.nonzero(maps.candidates)
     if len(rows) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3))
     cell = grid_cells(
         rows,
         cols,
-        pixel_size_mm=px,
+        pixel_size_mm=cad.settings.pixel_size_mm,
         grid_mm=cad.settings.grid_mm,
-        center_mm=bbox_center_mm(view.mask, px),
+        center_mm=picks.center_mm,
     )
     score = maps.combined[rows, cols]
     best = np.full(int(cell.max()) + 1, -np.inf)

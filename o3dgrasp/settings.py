@@ -72,7 +72,7 @@ class Weights:
             if not math.isfinite(value) or value < 0:
                 raise InvalidInputError(f"weight `{f.name}` must be finite and >= 0, got {value!r}")
             object.__setattr__(self, f.name, float(value))
-        if self.og + self.ow + self.cog + self.s == 0:
+        if self.total == 0:
             raise InvalidInputError("weights must not all be 0")
 
     @classmethod
@@ -98,6 +98,11 @@ class Weights:
                 ) from None
         return cls(**values)
 
+    @property
+    def total(self) -> float:
+        """The sum of the weights: the largest value H_c can take."""
+        return self.og + self.ow + self.cog + self.s
+
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
@@ -113,6 +118,11 @@ class Settings:
     grid_mm : (float, float)
         Cell size (g_w, g_h) of the grasp grid (paper 4.2); grasps closer than g_w / 2
         to a better one are dropped.
+    pick_tolerance : float
+        In [0, 1): candidates of a grid cell scoring within this fraction of the largest
+        possible H_c (the sum of the weights) of the cell's best are *near-best*, and the
+        cell's grasp is the middle of them (see :func:`o3dgrasp.grasps.cell_maxima`).
+        0 keeps the paper's pick, the best pixel (the middle of exact ties).
     weights : Weights
         Weights of the combined heatmap (paper eq. 4).
     views : {"principal", "world"}
@@ -143,6 +153,7 @@ class Settings:
 
     pixel_size_mm: float = 1.0
     grid_mm: tuple[float, float] = (10.0, 10.0)
+    pick_tolerance: float = 0.0025
     weights: Weights = field(default_factory=Weights)
     views: str = "principal"
     min_view_fraction: float = 0.6
@@ -161,6 +172,11 @@ class Settings:
         if len(grid) != 2:
             raise InvalidInputError(f"`grid_mm` must be two sizes (g_w, g_h), got {self.grid_mm!r}")
         object.__setattr__(self, "grid_mm", tuple(_positive("grid_mm", g) for g in grid))
+        tolerance = self.pick_tolerance
+        if isinstance(tolerance, bool) or not isinstance(tolerance, int | float):
+            raise InvalidInputError(f"`pick_tolerance` must be a number, got {tolerance!r}")
+        if not 0 <= tolerance < 1:
+            raise InvalidInputError(f"`pick_tolerance` must be in [0, 1), got {tolerance!r}")
         if not isinstance(self.weights, Weights):
             raise InvalidInputError(f"`weights` must be a Weights, got {self.weights!r}")
         _choice("views", self.views, VIEW_MODES)

@@ -129,6 +129,8 @@ def test_bad_gripper_is_one_line_exit_2(tmp_path, capsys, toml, words):
         (["--weights", "og=0,ow=0,cog=0,s=0"], "must not all be 0"),
         (["--pixel-size", "0"], "`pixel_size_mm` must be > 0"),
         (["--max-grasps", "0"], "--max-grasps must be >= 1"),
+        (["--pick-tolerance", "-0.1"], "`pick_tolerance` must be in [0, 1)"),
+        (["--pick-tolerance", "nan"], "`pick_tolerance` must be in [0, 1)"),
     ],
 )
 def test_bad_settings_are_one_line_exit_2(tmp_path, capsys, option, words):

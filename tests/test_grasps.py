@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -16,17 +17,31 @@ from o3dgrasp.grasps import (
 )
 
 
-def _cell_maxima_reference(score, candidates, pixel, grid, center):
-    best = {}
+def _cell_maxima_reference(score, candidates, pixel, grid, center, tolerance):
+    """One cell at a time, in exact arithmetic: the near-best pixel nearest their centroid."""
+    cells = {}
     for r in range(score.shape[0]):
         for c in range(score.shape[1]):
-            if not candidates[r, c]:
-                continue
-            x, y = (c + 0.5) * pixel - center[0], (r + 0.5) * pixel - center[1]
-            cell = (math.floor(y / grid[1] + 0.5), math.floor(x / grid[0] + 0.5))
-            if cell not in best or score[r, c] > score[best[cell]]:
-                best[cell] = (r, c)  # scanning in (row, col) order keeps the lowest on ties
-    return {best[k] for k in best}
+            if candidates[r, c]:
+                x, y = (c + 0.5) * pixel - center[0], (r + 0.5) * pixel - center[1]
+                cell = (math.floor(y / grid[1] + 0.5), math.floor(x / grid[0] + 0.5))
+                cells.setdefault(cell, []).append((r, c))
+    picks = set()
+    for pixels in cells.values():
+        best = max(Fraction(score[p]) for p in pixels)
+        if tolerance > 0:
+            tol = Fraction(tolerance)
+            near = [(p, 1 - (best - Fraction(score[p])) / tol) for p in pixels]
+        else:
+            near = [(p, Fraction(1)) for p in pixels if Fraction(score[p]) == best]
+        near = [(p, w) for p, w in near if w > 0]
+        total = sum(w for _, w in near)
+        mid_r = sum(w * p[0] for p, w in near) / total
+        mid_c = sum(w * p[1] for p, w in near) / total
+        # distances to 1e-9 px², like the implementation: equidistant pixels tie exactly
+        d2 = {p: round(float((p[0] - mid_r) ** 2 + (p[1] - mid_c) ** 2), 9) for p, _ in near}
+        picks.add(min(d2, key=lambda p: (d2[p], -score[p], p)))
+    return picks
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -38,13 +53,63 @@ def _cell_maxima_reference(score, candidates, pixel, grid, center):
         (1.0, (2.5, 4.0), (0.0, 0.0)),
     ],
 )
-def test_cell_maxima_matches_brute_force(seed, pixel, grid, center):
+@pytest.mark.parametrize(("levels", "tolerance"), [(5, 0.0), (5, 1.5), (None, 0.3)])
+def test_cell_maxima_matches_brute_force(seed, pixel, grid, center, levels, tolerance):
     rng = np.random.default_rng(seed)
-    score = rng.integers(0, 5, size=(37, 53)).astype(float)  # many ties on purpose
+    if levels:  # many ties on purpose
+        score = rng.integers(0, levels, size=(37, 53)).astype(float)
+    else:
+        score = rng.random((37, 53))
     candidates = rng.random(score.shape) < 0.6
-    rows, cols = cell_maxima(score, candidates, pixel_size_mm=pixel, grid_mm=grid, center_mm=center)
-    expected = _cell_maxima_reference(score, candidates, pixel, grid, center)
+    rows, cols = cell_maxima(
+        score, candidates, pixel_size_mm=pixel, grid_mm=grid, center_mm=center, tolerance=tolerance
+    )
+    expected = _cell_maxima_reference(score, candidates, pixel, grid, center, tolerance)
     assert set(zip(rows.tolist(), cols.tolist(), strict=True)) == expected
+    assert len(rows) == len(expected)
+
+
+def _one_cell(score, tolerance):
+    rows, cols = cell_maxima(
+        np.asarray(score, float),
+        np.ones(np.shape(score), bool),
+        pixel_size_mm=1.0,
+        grid_mm=(100.0, 100.0),
+        center_mm=(0.5, 0.5),
+        tolerance=tolerance,
+    )
+    assert len(rows) == 1
+    return int(rows[0]), int(cols[0])
+
+
+def test_a_plateau_is_picked_in_its_middle():
+    score = np.zeros((7, 9))
+    score[1:4, 2:7] = 1.0  # a 3 x 5 plateau of equal best scores
+    assert _one_cell(score, 0.0) == (2, 4)
+    score[2, 4] = 0.999  # its middle a hair lower: near-best only with a tolerance
+    assert _one_cell(score, 0.01) == (2, 4)
+    assert _one_cell(score, 0.0) == (1, 4)  # of the four ties around it, the first
+
+
+def test_an_arc_is_picked_at_its_middle_not_its_first_pixel():
+    rr, cc = np.mgrid[0:21, 0:21]
+    radius = np.hypot(rr - 10, cc - 10)
+    score = np.where((np.abs(radius - 8) < 0.7) & (rr >= 10), 1.0, 0.0)  # lower half-ring
+    assert _one_cell(score, 0.0) == (18, 10)
+
+
+def test_near_best_weights_lean_towards_the_best():
+    # weights 1, 0.6, 0.2 (tolerance 0.25): centroid at col 0.56, nearest pixel col 1
+    assert _one_cell([[1.0, 0.9, 0.8, 0.7, 0.0]], 0.25) == (0, 1)
+    assert _one_cell([[1.0, 0.9, 0.8, 0.7, 0.0]], 0.0) == (0, 0)
+
+
+def test_a_mirrored_view_picks_the_mirrored_pixel():
+    # Weights 0.5, 1, 0.5, 2/3 (tolerance 0.06) put the centroid at col 1.5, as far from
+    # col 1 as from col 2: the higher score wins, in either image direction.
+    row = [0.97, 1.0, 0.97, 0.98]
+    assert _one_cell([row], 0.06) == (0, 1)
+    assert _one_cell([row[::-1]], 0.06) == (0, 2)
 
 
 def test_the_grid_is_centred_on_the_part():
@@ -53,9 +118,13 @@ def test_the_grid_is_centred_on_the_part():
     mask[:, :] = True
     assert bbox_center_mm(mask, 1.0) == (12.5, 7.5)
     score = np.zeros(mask.shape)
-    _, cols = cell_maxima(score, mask, pixel_size_mm=1.0, grid_mm=(5.0, 5.0), center_mm=(12.5, 7.5))
-    # cells [0, 5), [5, 10), [10, 15) (centred on 12.5), …: ties go to each cell's first column
-    assert sorted(set(cols.tolist())) == [0, 5, 10, 15, 20]
+    rows, cols = cell_maxima(
+        score, mask, pixel_size_mm=1.0, grid_mm=(5.0, 5.0), center_mm=(12.5, 7.5)
+    )
+    # cells [0, 5), [5, 10), [10, 15) (centred on 12.5), …: a cell of equal scores is
+    # picked in its middle
+    assert sorted(set(cols.tolist())) == [2, 7, 12, 17, 22]
+    assert sorted(set(rows.tolist())) == [2, 7, 12]
 
 
 def test_cell_maxima_empty():

@@ -142,6 +142,21 @@ def test_weights_change_the_ranking(holed_plate):
     assert np.linalg.norm(best.position_mm[:2] - holed_plate.center_of_gravity_mm[:2]) < 1.0
 
 
+def test_a_flat_plate_is_grasped_in_the_middle_of_each_cell():
+    # Without the centre-of-gravity term a 60 x 60 plate is one plateau of equal H_c
+    # wherever the pad fits: each full grid cell (10 mm, centred on the plate) gets its
+    # grasp at its centre, not at its first pixel.
+    plate = make_part(*shapes.box((60, 60, 2), center=(30, 30, 1)))
+    flat = Settings(weights=shapes_weights(og=1, ow=0, cog=0, s=1))
+    grasps = generate_grasps(plate, circle_gripper(10.0), flat).selected.grasps
+    top = [g for g in grasps if g.approach[2] < -0.9]
+    inner = [g for g in top if all(9 <= g.position_mm[i] <= 51 for i in (0, 1))]
+    assert len(inner) == 25
+    for g in inner:
+        offset = g.position_mm[:2] - np.round(g.position_mm[:2] / 10) * 10
+        assert np.all(np.abs(offset) <= 0.5 + 1e-9), g.position_mm
+
+
 def shapes_weights(**kw):
     from o3dgrasp import Weights
 

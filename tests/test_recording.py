@@ -119,6 +119,36 @@ def test_logged_heatmaps_equal_the_pipeline_arrays(recorded):
     np.testing.assert_allclose(logged, m.combined, rtol=1e-6, atol=1e-7)
 
 
+def test_the_logged_grid_is_the_grid_the_picks_come_from(recorded):
+    from o3dgrasp.grasps import bbox_center_mm, grid_cells
+
+    result, _, data = recorded
+    px = result.settings.pixel_size_mm
+    masks = {v.name: v.mask for v in result.views}
+    for r in result.grippers:
+        for m, picks in zip(r.heatmaps, r.cells, strict=True):
+            assert picks.center_mm == bbox_center_mm(masks[m.view], px)
+            strips = data[f"/grippers/{r.gripper.name}/views/{view_key(m.view)}/H_c/grid"]
+            strips = strips.values["LineStrips2D:strips"]
+            xs = np.unique([s[0][0] for s in strips if s[0][0] == s[1][0]])  # vertical lines
+            ys = np.unique([s[0][1] for s in strips if s[0][1] == s[1][1]])
+            rows, cols = np.nonzero(np.ones(m.combined.shape, bool))
+            cells = grid_cells(
+                rows,
+                cols,
+                pixel_size_mm=px,
+                grid_mm=result.settings.grid_mm,
+                center_mm=bbox_center_mm(masks[m.view], px),
+            )
+            # a cell is half-open, [edge, next edge): a pixel centre on a line is right of it
+            above = np.searchsorted(ys, rows + 0.5, side="right")
+            left = np.searchsorted(xs, cols + 0.5, side="right")
+            drawn = above * (len(xs) + 1) + left
+            # the drawn lines cut the image into exactly the cells the picks come from
+            pairs = np.unique(np.stack([cells, drawn]), axis=1)
+            assert pairs.shape[1] == len(np.unique(cells)) == len(np.unique(drawn))
+
+
 def test_two_grippers_are_kept_apart_and_the_selection_is_recorded(recorded):
     result, _, data = recorded
     names = [r.gripper.name for r in result.grippers]

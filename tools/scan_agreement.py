@@ -131,7 +131,7 @@ def table(rows: list[dict], *, pixel_size: float, seed: int) -> str:
         )
     required = (
         f"Required: position ≤ {LIMITS['position_mm']:g} mm and approach ≤ "
-        f"{LIMITS['angle_deg']:g}° (against every CAD position as good as the CAD's pick in "
+        f"{LIMITS['angle_deg']:g}° (against every near-best CAD position in "
         f"its grid cell; in brackets: against the CAD's own picks only), RMS ≤ "
         f"{LIMITS['rms']:g}, every hole open; a moved scan gives the same grasps "
         f"(≤ {LIMITS['moved_mm']:g} mm, ≤ {LIMITS['moved_deg']:g}°)."

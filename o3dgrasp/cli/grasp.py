@@ -83,6 +83,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="MM|WxH",
         help="grasp grid cell in mm (default 10)",
     )
+    p.add_argument(
+        "--pick-tolerance",
+        type=float,
+        default=0.0025,
+        metavar="FRACTION",
+        help=(
+            "a cell's grasp is the middle of its candidates within this fraction of the "
+            "largest possible H_c of the cell's best (default 0.0025; 0: the best pixel)"
+        ),
+    )
     add_heatmap_options(p)
     p.add_argument("--max-grasps", type=int, metavar="N", help="keep at most N grasps per gripper")
     p.add_argument(
@@ -155,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
     settings = Settings(
         pixel_size_mm=args.pixel_size,
         grid_mm=args.grid,
+        pick_tolerance=args.pick_tolerance,
         weights=weights,
         views=args.views,
         min_view_fraction=args.min_view_fraction,
