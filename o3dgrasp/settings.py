@@ -6,6 +6,7 @@ Every length is in millimetres (the internal unit), whatever units the part file
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, fields
 
 from .errors import InvalidInputError
@@ -30,12 +31,22 @@ def check_units(units: str) -> str:
 
 
 def _positive(name: str, value: float) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"`{name}` must be a number, got {value!r}") from None
-    if not math.isfinite(number) or number <= 0:
-        raise InvalidInputError(f"`{name}` must be > 0, got {value!r}")
+    return _number(name, value, low=0, low_open=True)
+
+
+def _number(
+    name: str, value: float, *, low: float, low_open: bool, high: float = math.inf
+) -> float:
+    """*value* as a float if it is a finite number in the range, else a one-line error."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InvalidInputError(f"`{name}` must be a number, got {value!r}")
+    number = float(value)
+    above = number > low if low_open else number >= low
+    if not (math.isfinite(number) and above and number <= high):
+        bound = f"> {low:g}" if low_open else f">= {low:g}"
+        if math.isfinite(high):
+            bound += f" and <= {high:g}"
+        raise InvalidInputError(f"`{name}` must be finite and {bound}, got {value!r}")
     return number
 
 
@@ -107,6 +118,20 @@ class Weights:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+# The numeric settings' ranges: (low, low excluded, high); None is allowed for _OPTIONAL.
+_RANGES = {
+    "pixel_size_mm": (0.0, True, math.inf),
+    "pick_tolerance": (0.0, False, 1.0),
+    "min_view_fraction": (0.0, False, 1.0),
+    "angle_step_deg": (0.0, True, 360.0),
+    "density_g_cm3": (0.0, True, math.inf),
+    "mass_kg": (0.0, True, math.inf),
+    "accel_m_s2": (0.0, False, math.inf),
+    "min_safety": (0.0, False, math.inf),
+}
+_OPTIONAL = {"angle_step_deg", "mass_kg"}
+
+
 @dataclass(frozen=True, slots=True)
 class Settings:
     """How grasps are generated.  All lengths in mm.
@@ -119,7 +144,7 @@ class Settings:
         Cell size (g_w, g_h) of the grasp grid (paper 4.2); grasps closer than g_w / 2
         to a better one are dropped.
     pick_tolerance : float
-        In [0, 1): candidates of a grid cell scoring within this fraction of the largest
+        In [0, 1]: candidates of a grid cell scoring within this fraction of the largest
         possible H_c (the sum of the weights) of the cell's best are *near-best*, and the
         cell's grasp is the middle of them (see :func:`o3dgrasp.grasps.cell_maxima`).
         0 keeps the paper's pick, the best pixel (the middle of exact ties).
@@ -167,24 +192,20 @@ class Settings:
     min_safety: float = 2.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "pixel_size_mm", _positive("pixel_size_mm", self.pixel_size_mm))
+        for name, (low, low_open, high) in _RANGES.items():
+            value = getattr(self, name)
+            if value is not None or name not in _OPTIONAL:
+                number = _number(name, value, low=low, low_open=low_open, high=high)
+                object.__setattr__(self, name, number)
         grid = tuple(self.grid_mm) if isinstance(self.grid_mm, tuple | list) else ()
         if len(grid) != 2:
             raise InvalidInputError(f"`grid_mm` must be two sizes (g_w, g_h), got {self.grid_mm!r}")
         object.__setattr__(self, "grid_mm", tuple(_positive("grid_mm", g) for g in grid))
-        tolerance = self.pick_tolerance
-        if isinstance(tolerance, bool) or not isinstance(tolerance, int | float):
-            raise InvalidInputError(f"`pick_tolerance` must be a number, got {tolerance!r}")
-        if not 0 <= tolerance < 1:
-            raise InvalidInputError(f"`pick_tolerance` must be in [0, 1), got {tolerance!r}")
         if not isinstance(self.weights, Weights):
             raise InvalidInputError(f"`weights` must be a Weights, got {self.weights!r}")
         _choice("views", self.views, VIEW_MODES)
         _choice("cog", self.cog, COG_MODES)
         _choice("smoothness", self.smoothness, SMOOTHNESS_MODES)
-        fraction = self.min_view_fraction
-        if not isinstance(fraction, int | float) or not 0 <= fraction <= 1:
-            raise InvalidInputError(f"`min_view_fraction` must be in [0, 1], got {fraction!r}")
         if self.max_grasps is not None and (
             isinstance(self.max_grasps, bool)
             or not isinstance(self.max_grasps, int)

@@ -127,10 +127,15 @@ def test_bad_gripper_is_one_line_exit_2(tmp_path, capsys, toml, words):
         (["--weights", "og=1.8,xx=2"], "bad weights"),
         (["--weights", "og=-1"], "weight `og` must be finite and >= 0"),
         (["--weights", "og=0,ow=0,cog=0,s=0"], "must not all be 0"),
-        (["--pixel-size", "0"], "`pixel_size_mm` must be > 0"),
+        (["--pixel-size", "0"], "`pixel_size_mm` must be finite and > 0"),
         (["--max-grasps", "0"], "--max-grasps must be >= 1"),
-        (["--pick-tolerance", "-0.1"], "`pick_tolerance` must be in [0, 1)"),
-        (["--pick-tolerance", "nan"], "`pick_tolerance` must be in [0, 1)"),
+        (["--pick-tolerance", "-0.1"], "`pick_tolerance` must be finite and >= 0 and <= 1"),
+        (["--pick-tolerance", "nan"], "`pick_tolerance` must be finite and >= 0 and <= 1"),
+        (["--density", "-1"], "`density_g_cm3` must be finite and > 0"),
+        (["--mass", "0"], "`mass_kg` must be finite and > 0"),
+        (["--accel", "nan"], "`accel_m_s2` must be finite and >= 0"),
+        (["--min-safety", "-3"], "`min_safety` must be finite and >= 0"),
+        (["--angle-step", "0"], "`angle_step_deg` must be finite and > 0 and <= 360"),
     ],
 )
 def test_bad_settings_are_one_line_exit_2(tmp_path, capsys, option, words):
