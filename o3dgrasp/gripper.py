@@ -134,6 +134,15 @@ class Gripper:
         return 1 if self.contact_triangles_mm is not None else len(self.pads)
 
     @property
+    def pad_areas_mm2(self) -> tuple[float, ...]:
+        """Contact area of each pad (a mesh gripper's contact faces count as one)."""
+        if self.contact_triangles_mm is not None:
+            t = self.contact_triangles_mm
+            e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+            return (float(0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()),)
+        return tuple(p.area_mm2 for p in self.pads)
+
+    @property
     def radius_mm(self) -> float:
         """Distance from the TCP to the farthest contact point."""
         if self.contact_triangles_mm is not None:

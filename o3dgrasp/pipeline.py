@@ -6,6 +6,7 @@ grid and every length is in mm, in the object frame of the part file.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import heatmaps as hm
+from .errors import InvalidInputError
 from .grasps import Grasp, bbox_center_mm, cell_maxima, grasp_poses, pad_overlaps_at, spacing_filter
 from .gripper import Gripper
 from .holding import GRAVITY_M_S2, holding_force_n, part_mass_kg, safety_factor
@@ -24,6 +26,9 @@ __all__ = ["GraspResult", "GripperResult", "ViewHeatmaps", "generate_grasps", "s
 
 
 DEFAULT_ANGLE_STEP_DEG = 15.0
+#: A pad must cover at least this many pixels (a 3 x 3 patch): below, its overlap is a
+#: pixel count of one or two and its plane fit has no residual to speak of.
+MIN_PAD_PIXELS = 9
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,12 +248,40 @@ class _AnglePlan:
         step = settings.angle_step_deg or gripper.angle_step_deg or DEFAULT_ANGLE_STEP_DEG
         symmetry = gripper.symmetry_deg()
         angles = gripper.angles_deg(step, symmetry_deg=symmetry)
-        pads = np.stack([gripper.pad_footprints(settings.pixel_size_mm, a) for a in angles])
+        px = settings.pixel_size_mm
+        pads = np.stack([gripper.pad_footprints(px, a) for a in angles])
+        fewest = _fewest_pad_pixels(pads)
+        if fewest.min() < MIN_PAD_PIXELS:
+            i = int(np.argmin(fewest))
+            raise InvalidInputError(
+                f"{gripper.path}: at {px:g} mm pixels pad {i + 1} of {gripper.name} covers "
+                f"{int(fewest[i])} pixels, too few for its overlap and smoothness (at least "
+                f"{MIN_PAD_PIXELS}): use --pixel-size {_coarsest_pixel(gripper, angles):g} or less"
+            )
         return cls(angles, symmetry, pads)
 
     @property
     def footprints(self) -> np.ndarray:
         return self.pad_footprints.any(axis=1)
+
+
+def _fewest_pad_pixels(pad_footprints: np.ndarray) -> np.ndarray:
+    """(P,) pixels of each pad at its worst angle, from (A, P, k, k) footprints."""
+    return pad_footprints.sum(axis=(2, 3)).min(axis=0)
+
+
+def _coarsest_pixel(gripper: Gripper, angles: Sequence[float]) -> float:
+    """The coarsest pixel (mm, in 0.1 mm steps) at which every pad covers MIN_PAD_PIXELS.
+
+    Searched down from the smallest pad's area: rasterised at an angle, a pad may lose a
+    pixel or two.
+    """
+    tenths = math.floor(math.sqrt(min(gripper.pad_areas_mm2) / MIN_PAD_PIXELS) * 10)
+    for k in range(max(tenths, 1), 1, -1):
+        pads = np.stack([gripper.pad_footprints(k / 10, a) for a in angles])
+        if _fewest_pad_pixels(pads).min() >= MIN_PAD_PIXELS:
+            return k / 10
+    return 0.1
 
 
 def _angle_stack(

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .errors import InvalidInputError
 from .frames import principal_frame, world_frame
 from .part import Part
 
@@ -24,6 +25,9 @@ VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")
 # Image x axis of each view, in the part frame; image y = view axis x image x (right-handed).
 _IMAGE_X = {"z": np.array([1.0, 0, 0]), "x": np.array([0, 1.0, 0]), "y": np.array([1.0, 0, 0])}
 _MARGIN_MM = 1.0
+#: A view of more pixels than this is refused: its heatmaps would need gigabytes.  (A
+#: 2 x 2 m sheet at 1 mm is 4 million; the usual cause is a part read in the wrong units.)
+MAX_VIEW_PIXELS = 4_000_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,6 +139,7 @@ def project_part(
     # coordinates keep hits precise for parts far from the file's origin.
     local = (part.vertices_mm - object_from_frame[:3, 3]) @ rotation
     lo, hi = local.min(axis=0), local.max(axis=0)
+    _check_image_size(part, hi - lo, pixel_size_mm)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(local.astype(np.float32), part.triangles.astype(np.uint32))
 
@@ -178,10 +183,33 @@ def project_part(
                 normals=normals,
             )
         )
+    if not any(v.valid_pixels for v in result):
+        raise InvalidInputError(
+            f"{part.path}: at {pixel_size_mm:g} mm pixels no ray hits the part "
+            f"({_size_text(part, hi - lo)}): use a smaller --pixel-size"
+        )
     result = _apply_view_rule(result, min_view_fraction)
     if part.seen_from is not None:
         result = _apply_seen_rule(result, part.seen_from)
     return tuple(result)
+
+
+def _check_image_size(part: Part, size_mm: np.ndarray, pixel_size_mm: float) -> None:
+    """Refuse a part whose largest view would exceed :data:`MAX_VIEW_PIXELS`."""
+    a, b = sorted((float(x) for x in size_mm), reverse=True)[:2]
+    pixels = _pixel_count(a, pixel_size_mm) * _pixel_count(b, pixel_size_mm)
+    if pixels > MAX_VIEW_PIXELS:
+        needed = math.ceil(math.sqrt(a * b / MAX_VIEW_PIXELS) * 10.0) / 10.0
+        raise InvalidInputError(
+            f"{part.path}: the part is {_size_text(part, size_mm)}, so at {pixel_size_mm:g} mm "
+            f"pixels its largest view would have {pixels:,} pixels (at most "
+            f"{MAX_VIEW_PIXELS:,}): check --units, or use --pixel-size {needed:g} or more"
+        )
+
+
+def _size_text(part: Part, size_mm: np.ndarray) -> str:
+    dims = " x ".join(f"{float(x):.4g}" for x in sorted(size_mm, reverse=True))
+    return f"{dims} mm, read as {part.units}"
 
 
 def _extent(lo: np.ndarray, hi: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -136,11 +137,23 @@ def test_bad_gripper_is_one_line_exit_2(tmp_path, capsys, toml, words):
         (["--accel", "nan"], "`accel_m_s2` must be finite and >= 0"),
         (["--min-safety", "-3"], "`min_safety` must be finite and >= 0"),
         (["--angle-step", "0"], "`angle_step_deg` must be finite and > 0 and <= 360"),
+        (["--units", "m"], "read as m, so at 1 mm pixels its largest view would have"),
+        (["--pixel-size", "500"], "at 500 mm pixels no ray hits the part"),
+        (["--pixel-size", "10"], "pad 1 of pad_small covers 3 pixels"),
     ],
 )
 def test_bad_settings_are_one_line_exit_2(tmp_path, capsys, option, words):
     err = _run_error(capsys, ["grasp", PLATE, "-g", SMALL, *option], tmp_path)
     assert words in err
+
+
+@pytest.mark.parametrize(("gripper", "pixel"), [("pad_small", "10"), ("cups_4", "5")])
+def test_a_pixel_too_coarse_for_a_pad_suggests_one_that_works(tmp_path, capsys, gripper, pixel):
+    g = str(ROOT / "samples/grippers" / f"{gripper}.toml")
+    err = _run_error(capsys, ["grasp", PLATE, "-g", g, "--pixel-size", pixel], tmp_path)
+    suggested = re.search(r"use --pixel-size ([\d.]+) or less", err).group(1)
+    assert float(suggested) < float(pixel)
+    assert main(["-q", "grasp", PLATE, "-g", g, "--pixel-size", suggested, "--max-grasps", "1"]) == 0
 
 
 def test_open_mesh_without_mass_is_an_actionable_error(tmp_path, capsys):
