@@ -28,6 +28,10 @@ _MARGIN_MM = 1.0
 #: A view of more pixels than this is refused: its heatmaps would need gigabytes.  (A
 #: 2 x 2 m sheet at 1 mm is 4 million; the usual cause is a part read in the wrong units.)
 MAX_VIEW_PIXELS = 4_000_000
+# Neighbouring pixels more than this apart in height straddle a step (_resolve_steps)...
+_STEP_MM = 0.5
+# ... if the pixel centre's height is one of its quarter points' (a step, not a slope).
+_ON_LEVEL_MM = 1e-3
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,17 +161,12 @@ def project_part(
         xs = lo_p[0] + (np.arange(cols) + 0.5) * pixel_size_mm
         ys = lo_p[1] + (np.arange(rows) + 0.5) * pixel_size_mm
         start = hi_p[2] + _MARGIN_MM
-        rays = np.empty((rows, cols, 6), np.float32)
-        rays[..., :3] = (
-            xs[None, :, None] * image_x + ys[:, None, None] * image_y + start * view_axis
-        )
-        rays[..., 3:] = -view_axis
-        hit = scene.cast_rays(o3d.core.Tensor(rays))
-        t = hit["t_hit"].numpy()
-        mask = np.isfinite(t)
-        height = np.where(mask, (start - t) - lo_p[2], np.nan).astype(np.float32)
-        n_local = hit["primitive_normals"].numpy().astype(np.float64)
-        n_local = np.where((n_local @ view_axis)[..., None] < 0, -n_local, n_local)
+        origins = xs[None, :, None] * image_x + ys[:, None, None] * image_y + start * view_axis
+        cast = _caster(o3d, scene, view_axis, start, lo_p[2])
+        height, n_local = cast(origins)
+        mask = np.isfinite(height)
+        _resolve_steps(height, n_local, mask, origins, image_x, image_y, pixel_size_mm, cast)
+        height = height.astype(np.float32)
         normals = np.where(mask[..., None], n_local @ rotation.T, 0.0).astype(np.float32)
         frame_from_pixel = np.eye(4)
         frame_from_pixel[:3, :3] = basis
@@ -192,6 +191,84 @@ def project_part(
     if part.seen_from is not None:
         result = _apply_seen_rule(result, part.seen_from)
     return tuple(result)
+
+
+def _caster(o3d, scene, view_axis: np.ndarray, start: float, floor: float):
+    """Cast rays along -*view_axis* from *origins* (..., 3) in the plane at *start*.
+
+    The function returned gives heights above *floor* (NaN where a ray misses) and the
+    hit faces' normals turned towards the viewer, both float64.
+    """
+
+    def cast(origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rays = np.empty(origins.shape[:-1] + (6,), np.float32)
+        rays[..., :3] = origins
+        rays[..., 3:] = -view_axis
+        hit = scene.cast_rays(o3d.core.Tensor(rays))
+        t = hit["t_hit"].numpy().astype(np.float64)
+        height = np.where(np.isfinite(t), (start - t) - floor, np.nan)
+        n = hit["primitive_normals"].numpy().astype(np.float64)
+        return height, np.where((n @ view_axis)[..., None] < 0, -n, n)
+
+    return cast
+
+
+def _resolve_steps(height, normals, mask, origins, image_x, image_y, pixel_size_mm, cast) -> None:
+    """Pixels a step crosses show its upper level when two of their quarter points do.
+
+    A ray through the pixel centre decides which side of a step the pixel is on.  When
+    the step runs through the centre itself (a 1.5 mm sheet's edge 6.5 mm from the part's
+    edge, at 1 mm pixels) that is the ray caster's rounding: a change of the part by a
+    fraction of a micrometre flips a whole row.  So at every pixel next to a step the
+    four quarter-pixel points (+-1/4, +-1/4) are cast too; if they see two levels and the
+    centre lies on one of them (a step, not a slope), the pixel takes the level of the
+    second-highest point: the upper level whenever it covers a quarter of the pixel or
+    more (across the step), whatever the rounding at the centre.  Done in place, in
+    *height* and *normals*.
+    """
+    h = np.where(mask, height, np.nan)
+    near = np.zeros(mask.shape, bool)
+    for axis in (0, 1):
+        with np.errstate(invalid="ignore"):
+            jump = np.abs(np.diff(h, axis=axis)) > _STEP_MM  # False where either is NaN
+        lead = [slice(None)] * 2
+        lead[axis] = slice(None, -1)
+        trail = [slice(None)] * 2
+        trail[axis] = slice(1, None)
+        near[tuple(lead)] |= jump
+        near[tuple(trail)] |= jump
+    # and their 8 neighbours: a step's corner may reach into a pixel diagonally
+    grown = near.copy()
+    grown[1:] |= near[:-1]
+    grown[:-1] |= near[1:]
+    near = grown.copy()
+    near[:, 1:] |= grown[:, :-1]
+    near[:, :-1] |= grown[:, 1:]
+    near &= mask
+    rows, cols = np.nonzero(near)
+    if not len(rows):
+        return
+    quarter = 0.25 * pixel_size_mm
+    offsets = np.array([(-1, -1), (1, -1), (-1, 1), (1, 1)], np.float64) * quarter
+    points = (
+        origins[rows, cols][:, None, :].astype(np.float64)
+        + offsets[None, :, :1] * image_x
+        + offsets[None, :, 1:] * image_y
+    )
+    sub_h, sub_n = cast(points)  # (n, 4), (n, 4, 3)
+    hits = np.isfinite(sub_h)
+    z = np.where(hits, sub_h, -np.inf)
+    second = np.argsort(-z, axis=1, kind="stable")[:, 1]  # the second-highest quarter point
+    index = np.arange(len(rows))
+    level = z[index, second]
+    spread = z.max(axis=1) - np.where(hits, sub_h, np.inf).min(axis=1)
+    with np.errstate(invalid="ignore"):  # -inf - -inf where fewer than two points hit
+        on_level = (np.abs(z - h[rows, cols][:, None]) < _ON_LEVEL_MM).any(axis=1)
+        same = np.abs(z - level[:, None]) < 0.5 * _STEP_MM
+        step = (hits.sum(axis=1) >= 2) & (spread > _STEP_MM) & on_level
+    k = index[step]
+    height[rows[k], cols[k]] = (np.where(same, z, 0.0).sum(axis=1) / same.sum(axis=1).clip(1))[k]
+    normals[rows[k], cols[k]] = sub_n[k, second[k]]
 
 
 def _check_image_size(part: Part, size_mm: np.ndarray, pixel_size_mm: float) -> None:

@@ -326,12 +326,15 @@ def _equivalent_positions(cad, view, maps, picks, tie: float) -> tuple[np.ndarra
 
 
 def compare_motion(
-    base, moved, motion: np.ndarray, *, top: int | None = None
+    base, moved, motion: np.ndarray, *, top: int | None = None, score_tie: float = 1e-5
 ) -> tuple[float, float]:
     """Largest position (mm) and approach (deg) change of grasps under a rigid motion.
 
     Each grasp of the moved run is matched to the base run's grasp of the same rank,
-    moved by *motion* (4 x 4); over every gripper, the first *top* ranks (all if None).
+    moved by *motion* (4 x 4), over every gripper and the first *top* ranks (all if None).
+    Grasps whose scores lie within *score_tie* of each other are one tie: their order is
+    the float rounding of the run, not a property of the part, so a moved grasp may match
+    any base grasp of its rank's tie (the nearest).
     """
     worst_p, worst_a = 0.0, 0.0
     by_name = {g.gripper.name: g for g in moved.grippers}
@@ -339,10 +342,16 @@ def compare_motion(
         m = by_name[g.gripper.name]
         if len(m.grasps) != len(g.grasps):
             return float("inf"), float("inf")
-        for a, b in list(zip(g.grasps, m.grasps, strict=True))[:top]:
-            expected = motion @ a.object_from_tcp
-            worst_p = max(worst_p, float(np.linalg.norm(expected[:3, 3] - b.position_mm)))
-            cos = float(np.clip(expected[:3, 2] @ b.approach, -1.0, 1.0))
+        if not g.grasps:
+            continue
+        expected = np.stack([motion @ a.object_from_tcp for a in g.grasps])
+        base_scores = np.array([a.score for a in g.grasps])
+        for rank, b in enumerate(m.grasps[:top]):
+            tie = np.abs(base_scores - base_scores[rank]) <= score_tie
+            dist = np.linalg.norm(expected[:, :3, 3] - b.position_mm, axis=1)
+            j = int(np.argmin(np.where(tie, dist, np.inf)))
+            worst_p = max(worst_p, float(dist[j]))
+            cos = float(np.clip(expected[j, :3, 2] @ b.approach, -1.0, 1.0))
             worst_a = max(worst_a, float(np.degrees(np.arccos(cos))))
     return worst_p, worst_a
 

@@ -153,7 +153,9 @@ def test_a_pixel_too_coarse_for_a_pad_suggests_one_that_works(tmp_path, capsys, 
     err = _run_error(capsys, ["grasp", PLATE, "-g", g, "--pixel-size", pixel], tmp_path)
     suggested = re.search(r"use --pixel-size ([\d.]+) or less", err).group(1)
     assert float(suggested) < float(pixel)
-    assert main(["-q", "grasp", PLATE, "-g", g, "--pixel-size", suggested, "--max-grasps", "1"]) == 0
+    assert (
+        main(["-q", "grasp", PLATE, "-g", g, "--pixel-size", suggested, "--max-grasps", "1"]) == 0
+    )
 
 
 def test_open_mesh_without_mass_is_an_actionable_error(tmp_path, capsys):

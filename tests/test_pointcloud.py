@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from o3dgrasp import InvalidInputError, Settings, SourceError, generate_grasps, load_part, shapes
+from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part, view_frame
 from o3dgrasp.scansim import synthetic_scan, write_cloud
 from o3dgrasp.sources import heightfield as hf
@@ -161,8 +162,6 @@ def test_scan_of_a_plate_keeps_the_hole_and_the_outline(plate_scan):
 
 
 def make_scan_part(points, **kwargs):
-    from o3dgrasp.part import make_part
-
     g = points_to_geometry(points, **kwargs)
     return make_part(g.vertices, g.triangles, seen_from=g.seen_from)
 
@@ -202,6 +201,122 @@ def test_steps_stay_sharp_and_get_walls():
     walls = np.abs(n[:, 2]) < 0.1 * np.linalg.norm(n, axis=1)
     area = 0.5 * np.linalg.norm(n[walls], axis=1).sum()
     assert area == pytest.approx(2 * 6.0 * 40.0, rel=0.1), "two 6 mm walls along the rib"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_step_through_cell_centres_is_placed_as_the_cad_raster_places_it(seed):
+    # The rib's edges lie 28.5 and 32.5 mm from the part's edge: on pixel centres at 1 mm.
+    # The CAD raster gives such a pixel to the rib (two of its quarter points are on it);
+    # the scan's cells, about one point each, must do the same from the points around,
+    # where the cell's own points alone would be a coin toss.
+    v, t = shapes.ribbed_plate(size_xy=(60.0, 40.0), rib_positions_mm=(30.5,))
+    cad = next(x for x in project_part(make_part(v, t), views="world") if x.name == "+z")
+    points, _ = synthetic_scan(v, t, seed=seed)
+    scan = next(x for x in project_part(make_scan_part(points)) if x.kept)
+
+    def on_rib(view, x_mm):
+        """Row (y, mm) -> whether the pixel at x_mm shows the rib, away from the rib's ends."""
+        p = view.pixel_to_object(*np.nonzero(view.mask))
+        at = (np.abs(p[:, 0] - x_mm) < 0.4) & (np.abs(p[:, 1] - 20.0) < 17.0)
+        return dict(zip(np.round(p[at, 1] - 0.5).astype(int), p[at, 2] > 5.0, strict=True))
+
+    for x_mm in (28.5, 32.5):
+        assert all(on_rib(cad, x_mm).values())
+        got = on_rib(scan, x_mm)
+        assert np.mean(list(got.values())) > 0.85, (x_mm, np.mean(list(got.values())))
+
+
+def test_place_steps_matches_a_loop(monkeypatch):
+    """The vectorised step placement against one cell at a time, on a scan's own cells."""
+    seen = {}
+    place = hf._place_steps
+
+    def spy(*args):
+        seen["args"], seen["out"] = args, place(*args)
+        return seen["out"]
+
+    monkeypatch.setattr(hf, "_place_steps", spy)
+    v, t = shapes.ribbed_plate(
+        size_xy=(40.0, 30.0), rib_width_mm=3.5, rib_positions_mm=(10.3, 27.75)
+    )
+    points, _ = synthetic_scan(v, t, seed=5)
+    points_to_geometry(points)
+    median, labels, a, b, z, grid, step = seen["args"]
+    expected = median.copy()
+    s = grid.cell_mm
+    xy = np.stack([a, b], axis=1)
+    quarters = np.array([(-1, -1), (1, -1), (-1, 1), (1, 1)]) * 0.25 * s
+    for r, c in zip(*np.nonzero(labels >= 0), strict=True):
+        around = []
+        for dr, dc in [(-1, 0), (1, 0), (0, -1), (0, 1)]:
+            rr, cc = r + dr, c + dc
+            inside = 0 <= rr < labels.shape[0] and 0 <= cc < labels.shape[1]
+            if inside and labels[rr, cc] >= 0 and labels[rr, cc] != labels[r, c]:
+                around.append((labels[rr, cc], median[rr, cc]))
+        if len({lab for lab, _ in around}) != 1:
+            continue
+        own, near = median[r, c], around[0][1]
+        centre = np.array([grid.a0 + (r + 0.5) * s, grid.b0 + (c + 0.5) * s])
+        k = np.argsort(np.linalg.norm(xy - centre, axis=1))[: hf._STEP_NEIGHBOURS]
+        hi, lo = max(own, near), min(own, near)
+        up, low = np.abs(z[k] - hi) < step / 2, np.abs(z[k] - lo) < step / 2
+        if up.sum() < 3 or low.sum() < 3:
+            continue
+        best = None  # (gap, normal, edge) of the first widest direction, in 2 degree steps
+        for degrees in np.arange(0.0, 360.0, hf._STEP_ANGLE_DEG):
+            normal = np.array([np.cos(np.radians(degrees)), np.sin(np.radians(degrees))])
+            proj = xy[k] @ normal
+            gap = proj[up].min() - proj[low].max()
+            if best is None or gap > best[0]:
+                best = (gap, normal, (proj[up].min() + proj[low].max()) / 2)
+        gap, normal, edge = best
+        if gap <= 0:
+            continue
+        upper = ((centre + quarters) @ normal >= edge).sum() >= 2
+        if upper != (own >= near):
+            expected[r, c] = near
+    np.testing.assert_array_equal(seen["out"][0], expected)
+    assert not np.array_equal(expected, median), "no cell was moved: the test saw no step"
+
+
+def test_restoring_surface_points_matches_a_loop():
+    """Points the outlier filter took come back as a loop over them says, round by round."""
+    from o3dgrasp._open3d import import_open3d
+    from o3dgrasp.sources import pointcloud as pc
+
+    v, t = shapes.ribbed_plate(size_xy=(40.0, 30.0), rib_positions_mm=(20.0,))
+    points, _ = synthetic_scan(v, t, seed=6)  # 1 % outliers in the box around the part
+    o3d = import_open3d()
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    kept = np.asarray(cloud.remove_statistical_outlier(20, 2.0)[1], dtype=np.int64)
+    axis = np.array([0.0, 0.0, 1.0])
+    fast = pc._restore_surface_points(points, kept, axis)
+
+    h = points[:, 2]
+    sample = kept[:: max(1, len(kept) // 4096)]
+    gaps = []
+    for i in sample:
+        d = np.linalg.norm(points - points[i], axis=1)
+        d[i] = np.inf
+        gaps.append(abs(h[i] - h[np.argmin(d)]))
+    tolerance = pc._RESTORE_NOISE * np.median(gaps)
+    is_kept = np.zeros(len(points), bool)
+    is_kept[kept] = True
+    for _ in range(pc._RESTORE_ROUNDS):
+        back = []
+        for i in np.flatnonzero(~is_kept):
+            order = np.argsort(np.linalg.norm(points - points[i], axis=1), kind="stable")
+            candidates = order[: pc._RESTORE_CANDIDATES]
+            nearest_kept = candidates[is_kept[candidates]][: pc._RESTORE_NEIGHBOURS]
+            if np.sum(np.abs(h[nearest_kept] - h[i]) <= tolerance) >= 2:
+                back.append(i)
+        if not back:
+            break
+        is_kept[back] = True
+    np.testing.assert_array_equal(fast, np.flatnonzero(is_kept))
+    assert len(fast) > len(kept), "nothing came back: the test saw no corner"
+    floating = np.abs(h - np.where(np.abs(points[:, 0] - 20) < 2, 8.0, 2.0)) > 1.5
+    assert not np.isin(np.flatnonzero(floating), fast[~np.isin(fast, kept)]).any()
 
 
 def test_cell_medians_match_a_loop(rng):

@@ -107,8 +107,8 @@ def _picks(ax, data: dict, base: str) -> None:
             ax.plot(strip[:, 0], strip[:, 1], color="white", lw=0.3, alpha=0.35)
     # Every grid cell's best pixel is either dropped by the spacing filter or kept.
     styles = [
-        ("dropped", "cell best, dropped by spacing", {"s": 9, "marker": "x", "linewidths": 0.7}),
-        ("kept", "cell best, kept", {"s": 2.5, "marker": "o"}),
+        ("dropped", "cell pick, dropped by spacing", {"s": 9, "marker": "x", "linewidths": 0.7}),
+        ("kept", "cell pick, kept", {"s": 2.5, "marker": "o"}),
     ]
     for name, label, style in styles:
         e = data.get(f"{base}/H_c/{name}")

@@ -13,7 +13,9 @@ grid is fixed to the part and moves with it.  Each cell on the part becomes one 
 * Levels: the median of each cell's points.  Surfaces are the cells joined without a
   step (neighbouring medians closer than the step threshold); cells without points
   take the level of the points nearest to them, and one-cell notches in a step are
-  straightened, so ribs and flanges keep sharp, straight edges.
+  straightened, so ribs and flanges keep sharp, straight edges.  A cell beside a step
+  takes the upper level when the step, placed from the points around the cell, leaves
+  two of its quarter points on it: as the projection decides a CAD pixel.
 * Heights and slopes: a least-squares plane through the points of each cell's own
   surface in a window around it, sized to keep the noise tilt of a quad (a grasp's
   approach) near half a degree.
@@ -57,6 +59,10 @@ _MIN_PIECE_FRACTION = 0.01
 _GAP_NEIGHBOURS = 7
 # Surfaces (cells joined without a step) smaller than this are spikes of stray points.
 _MIN_SURFACE_CELLS = 9
+# A step beside a cell is placed from this many points nearest the cell's centre...
+_STEP_NEIGHBOURS = 32
+# ... along the best of the directions this many degrees apart.
+_STEP_ANGLE_DEG = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +174,8 @@ def heightfield_mesh(
     median = np.where(occupied, _fill_gaps(median, filled, a, b, z, grid), np.nan)
     labels = _surfaces(median, step)
     median, labels = _drop_specks(median, labels, step, pad)
+    median, labels = _straighten_steps(median, labels, step)
+    median, labels = _place_steps(median, labels, a, b, z, grid, step)
     median, labels = _straighten_steps(median, labels, step)
     # A cell across a step holds points of both levels: only those of its (final) level
     # count towards heights, so the level below never drags the one above down.
@@ -491,6 +499,83 @@ def _straighten_steps(
     if not flip.any():
         return median, labels
     out[flip] = target[flip]
+    return out, _surfaces(out, step)
+
+
+def _place_steps(
+    median: np.ndarray,
+    labels: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    z: np.ndarray,
+    grid: _Grid,
+    step: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cells beside a step take the level that covers two of their four quarter points.
+
+    The projection gives a pixel crossed by a step the upper level when two of its
+    quarter points (+-1/4, +-1/4 of a pixel) see it (``projection._resolve_steps``); a
+    cell must do the same, but at about a point per cell its own points say little.  So
+    the step is placed from the points around it: the _STEP_NEIGHBOURS points nearest the
+    cell's centre are split by level into the two surfaces, the step's normal is the line
+    between the two groups' centroids, and the step lies midway between the groups along
+    it.  Where the groups overlap along that line (a corner, a short or curved step, a
+    cell between more than two surfaces) the cell keeps its level.
+    """
+    from scipy.spatial import cKDTree
+
+    s = grid.cell_mm
+    other = np.full(labels.shape, -1)
+    ambiguous = np.zeros(labels.shape, bool)
+    for axis in (0, 1):
+        for k in (-1, 1):
+            lab = _shifted_labels(labels, axis, k)
+            beside = (labels >= 0) & (lab >= 0) & (lab != labels)
+            ambiguous |= beside & (other >= 0) & (other != lab)
+            other = np.where(beside & (other < 0), lab, other)
+    rows, cols = np.nonzero((other >= 0) & ~ambiguous)
+    if not len(rows) or len(z) < _STEP_NEIGHBOURS:
+        return median, labels
+    # Each surface's level near the cell: the cell's own median, and the median of the
+    # nearest cell of the other surface.
+    own = median[rows, cols]
+    near = np.full(len(rows), np.nan)
+    for axis in (0, 1):
+        for k in (-1, 1):
+            shifted = _shifted(median, labels, axis, k, same=False)[0][rows, cols]
+            lab = _shifted_labels(labels, axis, k)[rows, cols]
+            near = np.where(np.isnan(near) & (lab == other[rows, cols]), shifted, near)
+    centres = np.stack([grid.a0 + (rows + 0.5) * s, grid.b0 + (cols + 0.5) * s], axis=1)
+    _, nearest = cKDTree(np.stack([a, b], axis=1)).query(centres, k=_STEP_NEIGHBOURS)
+    pa, pb, pz = a[nearest], b[nearest], z[nearest]  # (n, k)
+    upper_level, lower_level = np.maximum(own, near), np.minimum(own, near)
+    up = np.abs(pz - upper_level[:, None]) < 0.5 * step
+    low = np.abs(pz - lower_level[:, None]) < 0.5 * step
+    ok = (up.sum(axis=1) >= 3) & (low.sum(axis=1) >= 3)
+    # The widest gap between the groups over the step's possible directions (the
+    # normal, pointing from the lower group to the upper).
+    angle = np.radians(np.arange(0.0, 360.0, _STEP_ANGLE_DEG))
+    na_all, nb_all = np.cos(angle), np.sin(angle)
+    proj = pa[:, None, :] * na_all[None, :, None] + pb[:, None, :] * nb_all[None, :, None]
+    lowest_up = np.where(up[:, None, :], proj, np.inf).min(axis=2)  # (n, directions)
+    highest_low = np.where(low[:, None, :], proj, -np.inf).max(axis=2)
+    best = np.argmax(lowest_up - highest_low, axis=1)
+    index = np.arange(len(rows))
+    gap = (lowest_up - highest_low)[index, best]
+    ok &= gap > 0  # the two groups lie apart across a straight line
+    na, nb = na_all[best], nb_all[best]
+    edge = 0.5 * (lowest_up[index, best] + highest_low[index, best])
+    quarters = np.array([(-1, -1), (1, -1), (-1, 1), (1, 1)], np.float64) * 0.25 * s
+    qa = centres[:, :1] + quarters[None, :, 0]
+    qb = centres[:, 1:] + quarters[None, :, 1]
+    upper_quarters = (qa * na[:, None] + qb * nb[:, None] >= edge[:, None]).sum(axis=1)
+    want_upper = upper_quarters >= 2
+    is_upper = own >= near
+    change = ok & (want_upper != is_upper)
+    if not change.any():
+        return median, labels
+    out = median.copy()
+    out[rows[change], cols[change]] = near[change]
     return out, _surfaces(out, step)
 
 

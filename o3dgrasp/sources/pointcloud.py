@@ -44,6 +44,12 @@ _TEXT_COLUMNS = {".xyz": 3, ".xyzn": 6, ".xyzrgb": 6, ".pts": 3}
 MIN_POINTS = 20
 #: A point spacing coarser than this many pixels cannot resolve the part at that pixel size.
 MAX_SPACING_PIXELS = 2.0
+# A point the outlier filter took is put back when two of its this many nearest kept
+# points are within _RESTORE_NOISE typical neighbour height differences of it.
+_RESTORE_NEIGHBOURS = 4
+_RESTORE_CANDIDATES = 12
+_RESTORE_NOISE = 3.0
+_RESTORE_ROUNDS = 4
 #: The scan's surface must face the sensor within this angle (else the sensor is wrong).
 MAX_TILT_DEG = 75.0
 #: A height field needs at least this many cells (3 x 3 pixels) to carry a footprint.
@@ -360,15 +366,17 @@ def points_to_geometry(
     pts_mm = pts * scale
 
     o3d = import_open3d()
+    all_mm = pts_mm
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts_mm))
     cloud, kept = cloud.remove_statistical_outlier(
         nb_neighbors=int(outlier_neighbors), std_ratio=float(outlier_std)
     )
-    outliers = len(pts_mm) - len(kept)
+    kept = np.asarray(kept, dtype=np.int64)
     pts_mm = np.asarray(cloud.points)
     if len(pts_mm) < MIN_POINTS:
         raise InvalidInputError(
-            f"{path}: only {len(pts_mm)} points remain after removing {outliers} outliers: "
+            f"{path}: only {len(pts_mm)} points remain after removing "
+            f"{len(all_mm) - len(pts_mm)} outliers: "
             f"too few for a surface (at least {MIN_POINTS} needed)"
         )
     spacing = point_spacing_mm(pts_mm)
@@ -391,6 +399,8 @@ def points_to_geometry(
         )
     if height_axis @ towards < 0:
         height_axis = -height_axis
+    pts_mm = all_mm[_restore_surface_points(all_mm, kept, height_axis)]
+    outliers = len(all_mm) - len(pts_mm)
     field = heightfield_mesh(pts_mm, height_axis, cell_mm=px, spacing_mm=spacing)
     if field.cells < MIN_CELLS:
         raise InvalidInputError(
@@ -405,6 +415,45 @@ def points_to_geometry(
     return Geometry(
         field.vertices_mm / scale, field.triangles, units, seen_from=height_axis, summary=summary
     )
+
+
+def _restore_surface_points(
+    points_mm: np.ndarray, kept: np.ndarray, height_axis: np.ndarray
+) -> np.ndarray:
+    """*kept* (indices) plus the removed points that lie on the scanned surface, sorted.
+
+    The statistical filter flags a point whose neighbours are far on average, which is
+    also a good point with few neighbours on its own level: at the corners of a rib's
+    top and along the outline (it took 5 mm off each end of a 4 mm rib).  A flagged
+    point comes back when at least two of its _RESTORE_NEIGHBOURS nearest kept points (of
+    its _RESTORE_CANDIDATES nearest points) lie within _RESTORE_NOISE times the scan's
+    typical neighbour height difference of it along the height axis: it continues a
+    surface rather than floating off one.  Flagged points come in clumps (a rib's
+    corner), so this runs for up to _RESTORE_ROUNDS rounds, each counting the points put
+    back before it.
+    """
+    from scipy.spatial import cKDTree
+
+    is_kept = np.zeros(len(points_mm), bool)
+    is_kept[kept] = True
+    removed = np.flatnonzero(~is_kept)
+    if not len(removed) or len(kept) <= _RESTORE_CANDIDATES:
+        return np.flatnonzero(is_kept)
+    height = points_mm @ height_axis
+    tree = cKDTree(points_mm)
+    sample = kept[:: max(1, len(kept) // 4096)]
+    _, nn = tree.query(points_mm[sample], k=2)
+    tolerance = _RESTORE_NOISE * float(np.median(np.abs(height[sample] - height[nn[:, 1]])))
+    _, near = tree.query(points_mm[removed], k=_RESTORE_CANDIDATES)  # nearest first
+    level = np.abs(height[near] - height[removed][:, None]) <= tolerance
+    for _ in range(_RESTORE_ROUNDS):
+        around = is_kept[near]
+        first = around & (np.cumsum(around, axis=1) <= _RESTORE_NEIGHBOURS)
+        back = ~is_kept[removed] & ((first & level).sum(axis=1) >= 2)
+        if not back.any():
+            break
+        is_kept[removed[back]] = True
+    return np.flatnonzero(is_kept)
 
 
 def point_spacing_mm(points_mm: np.ndarray, *, sample: int = 4096) -> float:
