@@ -61,8 +61,9 @@ _GAP_NEIGHBOURS = 7
 _MIN_SURFACE_CELLS = 9
 # A step beside a cell is placed from this many points nearest the cell's centre...
 _STEP_NEIGHBOURS = 32
-# ... along the best of the directions this many degrees apart.
+# ... along the best of the directions this many degrees apart, this many cells at a time.
 _STEP_ANGLE_DEG = 2.0
+_STEP_CHUNK = 512
 
 
 @dataclass(frozen=True, slots=True)
@@ -517,10 +518,11 @@ def _place_steps(
     quarter points (+-1/4, +-1/4 of a pixel) see it (``projection._resolve_steps``); a
     cell must do the same, but at about a point per cell its own points say little.  So
     the step is placed from the points around it: the _STEP_NEIGHBOURS points nearest the
-    cell's centre are split by level into the two surfaces, the step's normal is the line
-    between the two groups' centroids, and the step lies midway between the groups along
-    it.  Where the groups overlap along that line (a corner, a short or curved step, a
-    cell between more than two surfaces) the cell keeps its level.
+    cell's centre are split by level into the two surfaces, the step is the widest gap
+    between the two groups over directions _STEP_ANGLE_DEG apart, and it lies midway
+    across that gap.  Where no straight line separates the groups (a corner, a curved
+    step, a rib narrower than the points' reach) or the cell borders more than one other
+    surface, the cell keeps its level.
     """
     from scipy.spatial import cKDTree
 
@@ -536,8 +538,8 @@ def _place_steps(
     rows, cols = np.nonzero((other >= 0) & ~ambiguous)
     if not len(rows) or len(z) < _STEP_NEIGHBOURS:
         return median, labels
-    # Each surface's level near the cell: the cell's own median, and the median of the
-    # nearest cell of the other surface.
+    # Each surface's level near the cell: the cell's own median, and the median of its
+    # first 4-neighbour on the other surface.
     own = median[rows, cols]
     near = np.full(len(rows), np.nan)
     for axis in (0, 1):
@@ -552,19 +554,24 @@ def _place_steps(
     up = np.abs(pz - upper_level[:, None]) < 0.5 * step
     low = np.abs(pz - lower_level[:, None]) < 0.5 * step
     ok = (up.sum(axis=1) >= 3) & (low.sum(axis=1) >= 3)
-    # The widest gap between the groups over the step's possible directions (the
-    # normal, pointing from the lower group to the upper).
+    # The widest gap between the groups over the step's possible directions (its
+    # normal, from the lower group to the upper), in chunks that bound the memory.
     angle = np.radians(np.arange(0.0, 360.0, _STEP_ANGLE_DEG))
     na_all, nb_all = np.cos(angle), np.sin(angle)
-    proj = pa[:, None, :] * na_all[None, :, None] + pb[:, None, :] * nb_all[None, :, None]
-    lowest_up = np.where(up[:, None, :], proj, np.inf).min(axis=2)  # (n, directions)
-    highest_low = np.where(low[:, None, :], proj, -np.inf).max(axis=2)
-    best = np.argmax(lowest_up - highest_low, axis=1)
-    index = np.arange(len(rows))
-    gap = (lowest_up - highest_low)[index, best]
+    best = np.zeros(len(rows), np.int64)
+    gap, edge = np.zeros(len(rows)), np.zeros(len(rows))
+    for c in range(0, len(rows), _STEP_CHUNK):
+        sl = slice(c, c + _STEP_CHUNK)
+        proj = pa[sl, None, :] * na_all[None, :, None] + pb[sl, None, :] * nb_all[None, :, None]
+        lowest_up = np.where(up[sl, None, :], proj, np.inf).min(axis=2)  # (n, directions)
+        highest_low = np.where(low[sl, None, :], proj, -np.inf).max(axis=2)
+        widest = np.argmax(lowest_up - highest_low, axis=1)
+        at = np.arange(len(widest))
+        best[sl] = widest
+        gap[sl] = (lowest_up - highest_low)[at, widest]
+        edge[sl] = 0.5 * (lowest_up[at, widest] + highest_low[at, widest])
     ok &= gap > 0  # the two groups lie apart across a straight line
     na, nb = na_all[best], nb_all[best]
-    edge = 0.5 * (lowest_up[index, best] + highest_low[index, best])
     quarters = np.array([(-1, -1), (1, -1), (-1, 1), (1, 1)], np.float64) * 0.25 * s
     qa = centres[:, :1] + quarters[None, :, 0]
     qb = centres[:, 1:] + quarters[None, :, 1]
