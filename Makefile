@@ -35,6 +35,7 @@ bench: $(STAMP)
 
 samples: $(STAMP)
 	$(BIN)/python tools/make_samples.py
+	$(BIN)/python tools/make_step_samples.py
 	$(BIN)/python tools/make_measurements.py
 
 lint: $(STAMP)

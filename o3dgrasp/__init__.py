@@ -19,8 +19,18 @@ from __future__ import annotations
 
 import importlib
 import logging
+from typing import TYPE_CHECKING
 
-__version__ = "0.1.0"
+if TYPE_CHECKING:  # what IDEs and type checkers see; at run time the names load lazily
+    from .errors import InvalidInputError, O3dGraspError, SourceError
+    from .gripper import Gripper, load_gripper
+    from .part import Part, load_part
+    from .pipeline import generate_grasps
+    from .results import Grasp, GraspResult, GripperResult
+    from .selection import rank_grippers
+    from .settings import Settings, Weights
+
+__version__ = "0.2.0"
 
 __all__ = [
     "Grasp",
@@ -37,7 +47,7 @@ __all__ = [
     "generate_grasps",
     "load_gripper",
     "load_part",
-    "select_gripper",
+    "rank_grippers",
 ]
 
 _WHERE = {
@@ -46,10 +56,10 @@ _WHERE = {
     "load_gripper": "gripper",
     "Gripper": "gripper",
     "generate_grasps": "pipeline",
-    "select_gripper": "pipeline",
-    "GraspResult": "pipeline",
-    "GripperResult": "pipeline",
-    "Grasp": "grasps",
+    "rank_grippers": "selection",
+    "GraspResult": "results",
+    "GripperResult": "results",
+    "Grasp": "results",
     "Settings": "settings",
     "Weights": "settings",
     "O3dGraspError": "errors",

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["principal_frame", "world_frame"]
+__all__ = ["min_area_rectangle_axis", "principal_frame", "world_frame"]
 
 _CONE_DEG = 10.0
 _TIE = 1e-6  # relative to the part's size: below this an offset counts as zero
@@ -37,7 +37,11 @@ def world_frame(origin_mm: np.ndarray) -> np.ndarray:
 
 
 def principal_frame(
-    vertices_mm: np.ndarray, triangles: np.ndarray, center_of_gravity_mm: np.ndarray
+    vertices_mm: np.ndarray,
+    triangles: np.ndarray,
+    center_of_gravity_mm: np.ndarray,
+    *,
+    plane_normals: np.ndarray | None = None,
 ) -> np.ndarray:
     """Return ``object_from_principal``, a (4, 4) rigid transform (mm).
 
@@ -47,12 +51,16 @@ def principal_frame(
     triangles : (M, 3) int64
     center_of_gravity_mm : (3,) float64
         Becomes the frame's origin; it also fixes the axes' signs.
+    plane_normals : (M, 3) float64, optional
+        The exact normal of each triangle on a planar CAD face, NaN for the others
+        (:attr:`o3dgrasp.part.Part.plane_normals`). Given, the top axis is found among the
+        planar faces only, with their exact normals: a bend's facets then cannot tilt it.
     """
     v = np.asarray(vertices_mm, dtype=np.float64)
     cog = np.asarray(center_of_gravity_mm, dtype=np.float64)
     size = float(np.ptp(v, axis=0).max()) or 1.0
-    z = _dominant_normal(v, triangles)
-    z = _fix_sign(z, v @ z, float(cog @ z), size)
+    z = _dominant_normal(v, triangles, plane_normals)
+    z = _fix_sign(z, v @ z, cog=float(cog @ z), size=size)
     # The faces along the top axis (a sheet's two sides) break ties between equal outline
     # rectangles: the same area a scan from above sees.
     normals = np.cross(
@@ -60,21 +68,31 @@ def principal_frame(
     )
     lengths = np.linalg.norm(normals, axis=1)
     flat = np.abs(normals @ z) >= np.cos(np.radians(_CONE_DEG)) * np.maximum(lengths, 1e-300)
-    x = _min_area_rectangle_axis(v, z, triangles=triangles[flat])
-    x = _fix_sign(x, v @ x, float(cog @ x), size)
+    x = min_area_rectangle_axis(v, z, triangles=triangles[flat])
+    x = _fix_sign(x, v @ x, cog=float(cog @ x), size=size)
     y = np.cross(z, x)
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, cog
     return m
 
 
-def _dominant_normal(v: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+def _dominant_normal(
+    v: np.ndarray, triangles: np.ndarray, plane_normals: np.ndarray | None = None
+) -> np.ndarray:
     cross = np.cross(
         v[triangles[:, 1]] - v[triangles[:, 0]], v[triangles[:, 2]] - v[triangles[:, 0]]
     )
     area2 = np.linalg.norm(cross, axis=1)
     ok = area2 > 0
-    normals, area2 = cross[ok] / area2[ok, None], area2[ok]
+    if plane_normals is not None:
+        planar = ok & np.isfinite(plane_normals).all(axis=1)
+        if planar.any():  # the B-rep's planes, exactly; curved faces' facets stay out
+            return _dominant_normal_of(plane_normals[planar], area2[planar])
+    return _dominant_normal_of(cross[ok] / area2[ok, None], area2[ok])
+
+
+def _dominant_normal_of(normals: np.ndarray, area2: np.ndarray) -> np.ndarray:
+    """The axis of most face area within the cone, from unit *normals* weighted *area2*."""
     # Canonical sign per normal (opposite faces of a sheet vote together), then group by
     # a coarse quantisation; groups only propose directions, the cone below scores them.
     lead = np.argmax(np.abs(normals) > 1e-9, axis=1)
@@ -97,7 +115,7 @@ def _dominant_normal(v: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return axis if axis @ best >= 0 else -axis
 
 
-def _min_area_rectangle_axis(
+def min_area_rectangle_axis(
     v: np.ndarray, z: np.ndarray, *, triangles: np.ndarray | None = None
 ) -> np.ndarray:
     """In-plane x axis of the points *v* seen along *z* (ties: see :func:`_intrinsic_choice`,
@@ -156,7 +174,7 @@ def _areas(v: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
 
 
-def _fix_sign(axis: np.ndarray, coords: np.ndarray, cog: float, size: float) -> np.ndarray:
+def _fix_sign(axis: np.ndarray, coords: np.ndarray, *, cog: float, size: float) -> np.ndarray:
     """Orient *axis* so the centre of gravity lies on its negative half of the part's extent."""
     offset = cog - 0.5 * (coords.min() + coords.max())
     if abs(offset) > _TIE * size:

@@ -1,88 +1,35 @@
 """From a combined heatmap to discrete, ranked 6-DoF grasps (paper 4.2).
 
 Works on one view's image grid (row, col); positions and poses come out in the object
-frame, mm.
+frame, mm.  :func:`cell_picks` takes the best pixel per grid cell and applies the spacing
+filter; :func:`ranked_grasps` poses the kept picks, attaches their holding
+(:mod:`~o3dgrasp.holding`) and ranks them.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import numpy as np
 
+from .gripper import AnglePlan, Gripper
+from .contact import Contact, contact_at
+from .holding import HOLDS_NOT, HOLDS_UNKNOWN, Load, holding
 from .projection import View
+from .results import CellPicks, Grasp, ViewHeatmaps
+from .settings import Settings
 
 __all__ = [
-    "Grasp",
+    "bbox_center_mm",
     "cell_maxima",
+    "cell_picks",
     "grasp_poses",
+    "grid_cells",
     "quaternion_xyzw",
+    "ranked_grasps",
     "spacing_filter",
     "tcp_rotation",
 ]
-
-
-@dataclass(frozen=True, slots=True)
-class Grasp:
-    """One grasp: where the TCP goes and how it is oriented, in the object frame (mm).
-
-    Attributes
-    ----------
-    rank : int
-        1 = best, among the grasps of the same gripper.
-    score : float
-        The combined heatmap H_c at the grasp pixel.
-    view : str
-        The view the grasp was found in.
-    pixel : (int, int)
-        (row, col) of the grasp pixel in that view.
-    object_from_tcp : (4, 4) float64
-        T_o^g: TCP frame in the object frame; z = approach (into the part), x = the
-        view's image x axis made orthogonal to z; translation = contact point, mm.
-    overlap_gripper, overlap_workpiece : float
-        Un-normalised fractions H_og, H_ow at the grasp.
-    cog, smoothness : float
-        Normalised heatmaps H~_cog, H~_s at the grasp.
-    roughness_mm : float
-        The raw smoothness measure (RMS plane residual, or the paper's mean difference).
-    angle_deg : float
-        Rotation of the TCP x axis about the approach axis from the view's image x axis,
-        the gripper's best orientation at this pixel.
-    pad_overlaps : tuple of float
-        Per pad, the fraction of its area in contact: over material within the gripper's
-        compliance of the contact point's height.
-    pads_on : tuple of bool
-        Per pad, whether it should be switched on (``pad_overlaps >= pad_min_overlap``).
-    holding_force_n, safety_factor : float
-        See :mod:`o3dgrasp.holding`.
-    holds : bool
-        ``safety_factor >= min_safety``.
-    """
-
-    rank: int
-    score: float
-    view: str
-    pixel: tuple[int, int]
-    object_from_tcp: np.ndarray
-    overlap_gripper: float
-    overlap_workpiece: float
-    cog: float
-    smoothness: float
-    roughness_mm: float
-    angle_deg: float = 0.0
-    pad_overlaps: tuple[float, ...] = ()
-    pads_on: tuple[bool, ...] = ()
-    holding_force_n: float = float("nan")
-    safety_factor: float = float("nan")
-    holds: bool = True
-
-    @property
-    def position_mm(self) -> np.ndarray:
-        return self.object_from_tcp[:3, 3]
-
-    @property
-    def approach(self) -> np.ndarray:
-        return self.object_from_tcp[:3, 2]
 
 
 def cell_maxima(
@@ -228,32 +175,15 @@ def tcp_rotation(approach: np.ndarray, image_x: np.ndarray) -> np.ndarray:
 
 def quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) as (x, y, z, w) of rotation matrices (..., 3, 3), w >= 0."""
+    from scipy.spatial.transform import Rotation
+
     m = np.asarray(rotation, dtype=np.float64)
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    # Shepperd's method: build q from the largest of w, x, y, z for numerical stability.
-    diag = np.stack(
-        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
-    )
-    pick = np.argmax(diag, axis=-1)
-    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(diag, pick[..., None], -1)[..., 0], 1e-300))
-    a, b, c = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
-    d, e, f = m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
-    candidates = np.stack(
-        [
-            np.stack([a, b, c, s * s / 4], -1),
-            np.stack([s * s / 4, d, e, a], -1),
-            np.stack([d, s * s / 4, f, b], -1),
-            np.stack([e, f, s * s / 4, c], -1),
-        ],
-        -2,
-    )
-    q = np.take_along_axis(candidates, pick[..., None, None], -2)[..., 0, :] / s[..., None]
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., 3:4] < 0, -q, q)
+    q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat(canonical=True)
+    return q.reshape(m.shape[:-2] + (4,))
 
 
 def grasp_poses(
-    view: View, rows: np.ndarray, cols: np.ndarray, angles_deg: np.ndarray
+    view: View, rows: np.ndarray, cols: np.ndarray, *, angles_deg: np.ndarray
 ) -> np.ndarray:
     """T_o^g (n, 4, 4) mm for grasps at pixels (rows, cols) of *view*: T_o^p · T_p^g.
 
@@ -271,41 +201,131 @@ def grasp_poses(
     return poses
 
 
-def pad_overlaps_at(
-    mask: np.ndarray,
-    pad_footprints: np.ndarray,
-    rows: np.ndarray,
-    cols: np.ndarray,
-    *,
-    height_mm: np.ndarray | None = None,
-    tolerance_mm: float = np.inf,
-) -> np.ndarray:
-    """Pixels in contact under each pad for anchors (rows, cols): (n, n_pads) int64.
+def cell_picks(
+    views: Sequence[View], maps: Sequence[ViewHeatmaps], settings: Settings
+) -> tuple[CellPicks, ...]:
+    """Best pixel per grid cell, then the spacing filter, per view (paper 4.2)."""
+    px = settings.pixel_size_mm
+    picks = []
+    for view, m in zip(views, maps, strict=True):
+        center = bbox_center_mm(view.mask, px)
+        r, c = cell_maxima(
+            m.H_c,
+            m.candidates,
+            pixel_size_mm=px,
+            grid_mm=settings.grid_mm,
+            center_mm=center,
+            tolerance=settings.pick_tolerance * settings.weights.total,
+        )
+        xy = np.stack([(c + 0.5) * px, (r + 0.5) * px], axis=1)
+        keep = spacing_filter(xy, m.H_c[r, c], min_distance_mm=settings.grid_mm[0] / 2)
+        kept = np.zeros(len(r), bool)
+        kept[keep] = True
+        picks.append(CellPicks(m.view, r, c, kept, center))
+    return tuple(picks)
 
-    A direct gather of the mask under each pad, only at the given anchors.  With
-    *height_mm*, a pixel counts only if its height is within *tolerance_mm* of the
-    anchor's: material far below the contact point (the plate beside a rib) does not
-    touch the pad.
-    """
-    k = pad_footprints.shape[1] // 2
-    h, w = mask.shape
-    # Padding by k on every side lets each offset index the images without bounds checks.
-    padded = np.zeros((h + 2 * k, w + 2 * k), bool)
-    padded[k : k + h, k : k + w] = mask
-    if height_mm is not None:
-        heights = np.full(padded.shape, np.nan, np.float32)
-        heights[k : k + h, k : k + w] = height_mm
-        anchor = height_mm[rows, cols]
-    out = np.zeros((len(rows), len(pad_footprints)), dtype=np.int64)
-    chunk = max(1, 2**21 // max(int(pad_footprints.sum()), 1))  # bound the (n, offsets) arrays
-    for p, fp in enumerate(pad_footprints):
-        di, dj = np.nonzero(fp)
-        for start in range(0, len(rows), chunk):
-            r = rows[start : start + chunk, None] + di[None]
-            c = cols[start : start + chunk, None] + dj[None]
-            touching = padded[r, c]
-            if height_mm is not None:
-                near = np.abs(heights[r, c] - anchor[start : start + chunk, None]) <= tolerance_mm
-                touching &= near
-            out[start : start + chunk, p] = touching.sum(axis=1)
-    return out
+
+def ranked_grasps(
+    views: Sequence[View],
+    maps: Sequence[ViewHeatmaps],
+    cells: Sequence[CellPicks],
+    *,
+    gripper: Gripper,
+    plan: AnglePlan,
+    load: Load,
+    settings: Settings,
+) -> tuple[Grasp, ...]:
+    """The kept picks of all views as posed grasps with their pads and holding, ranked:
+    the ones that hold first, then by score (then view, row, col)."""
+    view_of = np.concatenate([np.full(np.count_nonzero(p.kept), i) for i, p in enumerate(cells)])
+    rows = np.concatenate([p.rows[p.kept] for p in cells])
+    cols = np.concatenate([p.cols[p.kept] for p in cells])
+    scores, angle_index = np.zeros(len(rows)), np.zeros(len(rows), np.int64)
+    poses = np.zeros((len(rows), 4, 4))
+    n_pads = plan.pad_footprints.shape[1]
+    contact = _empty_contact(len(rows), n_pads)
+    cog_offset = np.zeros((len(rows), 2))
+    for i, m in enumerate(maps):
+        sel = np.flatnonzero(view_of == i)
+        r, c = rows[sel], cols[sel]
+        scores[sel] = m.H_c[r, c]
+        angle_index[sel] = m.angle_index[r, c]
+        poses[sel] = grasp_poses(
+            views[i], r, c, angles_deg=np.asarray(plan.angles_deg)[angle_index[sel]]
+        )
+        # The centre of gravity seen from the anchor, in (row, col) pixels of the view.
+        cog_x, cog_y = views[i].object_to_pixel_xy(load.center_of_gravity_mm)
+        px = settings.pixel_size_mm
+        cog_offset[sel] = np.stack([cog_y / px - (r + 0.5), cog_x / px - (c + 0.5)], axis=1)
+        towards = np.zeros((len(rows), 2))
+        norm = np.hypot(cog_offset[sel, 0], cog_offset[sel, 1])[:, None]
+        towards[sel] = cog_offset[sel] / np.where(norm > 0, norm, 1.0)
+        for a in np.unique(angle_index[sel]):
+            at = sel[angle_index[sel] == a]
+            part = contact_at(
+                views[i].mask,
+                plan.pad_footprints[a],
+                rows=rows[at],
+                cols=cols[at],
+                height_mm=views[i].height_mm,
+                tolerance_mm=gripper.compliance_mm,
+                rims=plan.rim_footprints[a],
+                towards=towards[at],
+            )
+            for name in Contact.__slots__:
+                getattr(contact, name)[at] = getattr(part, name)
+    held = holding(
+        gripper,
+        contact,
+        (plan.pad_pixels[angle_index], plan.rim_pixels[angle_index]),
+        cog_offset_px=cog_offset,
+        pixel_size_mm=settings.pixel_size_mm,
+        load=load,
+    )
+    # Known not to hold last; with the mass unknown, the others by score alone.
+    order = np.lexsort((cols, rows, view_of, -scores, held.holds == HOLDS_NOT))
+    order = order[: settings.max_grasps]
+    footprint_px = plan.footprint_pixels
+    valid = [v.valid_pixels for v in views]
+    sealed = held.sealed
+    grasps = []
+    for rank, k in enumerate(order.tolist(), start=1):
+        m, r, c = maps[view_of[k]], int(rows[k]), int(cols[k])
+        grasps.append(
+            Grasp(
+                rank=rank,
+                score=float(scores[k]),
+                view=m.view,
+                pixel=(r, c),
+                object_from_tcp=poses[k],
+                # from the exact counts, not the float32 maps
+                overlap_gripper=float(m.H_o[r, c]) / int(footprint_px[angle_index[k]]),
+                overlap_workpiece=float(m.H_o[r, c]) / valid[view_of[k]],
+                cog=float(m.normalised.cog[r, c]),
+                smoothness=float(m.normalised.s[r, c]),
+                roughness_mm=float(m.roughness_mm[r, c]),
+                angle_deg=float(plan.angles_deg[angle_index[k]]),
+                pad_overlaps=tuple(held.pad_fractions[k].tolist()),
+                pads_on=tuple(held.pads_on[k].tolist()),
+                sealed=(tuple(sealed[k].tolist()) if sealed is not None else (None,) * n_pads),
+                holding_force_n=float(held.force_n[k]),
+                safety_factor=_known(held.safety[k]),
+                peel_safety=_known(held.peel_safety[k]),
+                holds=None if held.holds[k] == HOLDS_UNKNOWN else bool(held.holds[k]),
+            )
+        )
+    return tuple(grasps)
+
+
+def _empty_contact(n: int, n_pads: int) -> Contact:
+    return Contact(
+        pixels=np.zeros((n, n_pads), np.int64),
+        rim_pixels=np.zeros((n, n_pads), np.int64),
+        offset_sum=np.zeros((n, n_pads, 2)),
+        reach=np.full((n, n_pads), -np.inf),
+    )
+
+
+def _known(value: float) -> float | None:
+    """A safety factor as the result states it: None where the mass is unknown (NaN)."""
+    return None if np.isnan(value) else float(value)

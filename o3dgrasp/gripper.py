@@ -11,16 +11,44 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import _checks
 from .errors import InvalidInputError, SourceError
 
-__all__ = ["Gripper", "Pad", "gripper_from_dict", "load_gripper"]
+__all__ = [
+    "DEFAULT_ANGLE_STEP_DEG",
+    "DEFAULT_APPROACH_DISTANCE_MM",
+    "DEFAULT_RETREAT_DISTANCE_MM",
+    "MIN_PAD_PIXELS",
+    "AnglePlan",
+    "Gripper",
+    "Pad",
+    "angle_plan",
+    "gripper_from_dict",
+    "load_gripper",
+]
+
+#: The step between orientations when neither the settings nor the gripper file give one.
+DEFAULT_ANGLE_STEP_DEG = 15.0
+#: A pad must cover at least this many pixels (a 3 x 3 patch): below, its overlap is a
+#: pixel count of one or two and its plane fit has no residual to speak of.
+MIN_PAD_PIXELS = 9
+#: The atmosphere's pressure at sea level: no vacuum pulls harder.
+ATMOSPHERE_KPA = 101.325
 
 KINDS = ("vacuum", "magnetic")
+#: How a vacuum pad seals: a rigid cup along its rim, a form-flexible or foam pad with an
+#: open (uncovered) fraction up to its ``max_open_fraction`` (docs/method.md, holding).
+SEALS = ("rim", "foam")
+#: Default rim width of a rigid cup, mm: the lip that must lie on material.
+DEFAULT_RIM_WIDTH_MM = 2.0
+#: Default straight approach to and retreat from a grasp along the approach axis, mm.
+DEFAULT_APPROACH_DISTANCE_MM = 50.0
+DEFAULT_RETREAT_DISTANCE_MM = 50.0
 _TOP_KEYS = {
     "name",
     "kind",
@@ -34,6 +62,15 @@ _TOP_KEYS = {
     "vacuum_kpa",
     "holding_n_per_cm2",
     "angle_step",
+    "seal",
+    "rim_width",
+    "max_open_fraction",
+    "open_derating",
+    # where the robot holds the gripper, and its straight moves in and out (_robot_keys)
+    "flange_from_tcp",
+    "tool_length",
+    "approach_distance",
+    "retreat_distance",
 }
 _PAD_KEYS = {
     "circle": {"shape", "diameter", "x", "y"},
@@ -115,6 +152,31 @@ class Gripper:
         Holding pressure of a magnetic gripper on the part's material.
     angle_step_deg : float or None
         The gripper's own angle step (None: the run's setting).
+    seal : {"rim", "foam"}
+        How a vacuum pad seals: ``"rim"``, a rigid cup, when its rim (the outer ring of
+        ``rim_width_mm``) lies entirely on material within the compliance; ``"foam"``, a
+        form-flexible or foam pad, whatever its rim does.  Either way its open (uncovered)
+        fraction must be at most ``max_open_fraction``.
+    rim_width_mm : float
+        Width of a cup's rim.
+    max_open_fraction : float
+        In [0, 1): the largest uncovered fraction of a pad that still seals (0: fully
+        covered, the default).
+    open_derating : float
+        A sealed pad's force is vacuum x contact area x (1 - open_derating x open
+        fraction): the leak through its open part lowers the vacuum under it.
+    mesh_path : str or None
+        A mesh gripper's mesh file.
+    flange_from_tcp : (4, 4) float64
+        The TCP frame in the robot's flange frame, translation in mm (the robot's tool
+        data): ``p_in_flange = flange_from_tcp @ p_in_tcp``, so that ``object_from_flange
+        = object_from_tcp @ inv(flange_from_tcp)``.  A tool of length L along the approach
+        axis is ``translation(0, 0, L)``: the flange sits L behind the TCP, away from the
+        part.  Identity by default (the TCP is the flange).
+    approach_distance_mm, retreat_distance_mm : float
+        The straight moves along the approach axis before the grasp (from the pre-grasp
+        pose, the TCP backed off by this along -approach) and after it (back out along
+        -approach).
     """
 
     name: str
@@ -128,6 +190,19 @@ class Gripper:
     vacuum_kpa: float = 60.0
     holding_n_per_cm2: float | None = None
     angle_step_deg: float | None = None
+    seal: str = "rim"
+    rim_width_mm: float = DEFAULT_RIM_WIDTH_MM
+    max_open_fraction: float = 0.0
+    open_derating: float = 1.0
+    mesh_path: str | None = None
+    flange_from_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
+    approach_distance_mm: float = DEFAULT_APPROACH_DISTANCE_MM
+    retreat_distance_mm: float = DEFAULT_RETREAT_DISTANCE_MM
+
+    @property
+    def files(self) -> tuple[str, ...]:
+        """The files this gripper was read from (its TOML and, for a mesh gripper, the mesh)."""
+        return tuple(f for f in (self.path, self.mesh_path) if f and f != "<memory>")
 
     @property
     def pad_count(self) -> int:
@@ -227,12 +302,110 @@ _SYMMETRY_ORDERS = (12, 8, 6, 5, 4, 3, 2)
 
 
 def _eroded(mask: np.ndarray) -> np.ndarray:
-    out = mask.copy()
-    out[1:] &= mask[:-1]
-    out[:-1] &= mask[1:]
-    out[:, 1:] &= mask[:, :-1]
-    out[:, :-1] &= mask[:, 1:]
-    return out
+    """*mask* eroded by the 4-neighbour cross (outside the image counts as set)."""
+    import cv2
+
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    eroded = cv2.erode(mask.astype(np.uint8), cross, borderType=cv2.BORDER_REPLICATE)
+    return eroded.astype(bool)
+
+
+@dataclass(frozen=True, slots=True)
+class AnglePlan:
+    """The angles one gripper is evaluated at, and its pads rasterised at each.
+
+    ``pad_footprints`` is (A, P, k, k) bool: pad p at angle a; ``rim_footprints`` the
+    same for each pad's rim (its pixels within the rim width of its outline, at least its
+    outermost ring); ``symmetry_deg`` the footprint's rotational symmetry (0: any angle).
+    """
+
+    angles_deg: tuple[float, ...]
+    symmetry_deg: float
+    pad_footprints: np.ndarray
+    rim_footprints: np.ndarray
+
+    @property
+    def footprints(self) -> np.ndarray:
+        """(A, k, k) bool: the whole footprint b_g at each angle."""
+        return self.pad_footprints.any(axis=1)
+
+    @property
+    def footprint_pixels(self) -> np.ndarray:
+        """(A,) int64: pixels of b_g at each angle."""
+        return self.footprints.sum(axis=(1, 2))
+
+    @property
+    def pad_pixels(self) -> np.ndarray:
+        """(A, P) int64: pixels of each pad at each angle."""
+        return self.pad_footprints.sum(axis=(2, 3))
+
+    @property
+    def rim_pixels(self) -> np.ndarray:
+        """(A, P) int64: pixels of each pad's rim at each angle."""
+        return self.rim_footprints.sum(axis=(2, 3))
+
+
+def angle_plan(
+    gripper: Gripper, *, pixel_size_mm: float, angle_step_deg: float | None = None
+) -> AnglePlan:
+    """The orientations to try (one symmetry period) and the pads rasterised at each.
+
+    The step is *angle_step_deg*, else the gripper file's ``angle_step``, else
+    :data:`DEFAULT_ANGLE_STEP_DEG`.
+
+    Raises
+    ------
+    InvalidInputError
+        A pad covers fewer than :data:`MIN_PAD_PIXELS` pixels at some angle; the message
+        names the coarsest pixel size that works.
+    """
+    step = angle_step_deg or gripper.angle_step_deg or DEFAULT_ANGLE_STEP_DEG
+    symmetry = gripper.symmetry_deg()
+    angles = gripper.angles_deg(step, symmetry_deg=symmetry)
+    px = pixel_size_mm
+    pads = np.stack([gripper.pad_footprints(px, a) for a in angles])
+    fewest = _fewest_pad_pixels(pads)
+    if fewest.min() < MIN_PAD_PIXELS:
+        i = int(np.argmin(fewest))
+        raise InvalidInputError(
+            f"{gripper.path}: at {px:g} mm pixels pad {i + 1} of {gripper.name} covers "
+            f"{int(fewest[i])} pixels, too few for its overlap and smoothness (at least "
+            f"{MIN_PAD_PIXELS}): use --pixel-size {_coarsest_pixel(gripper, angles):g} or less"
+        )
+    return AnglePlan(angles, symmetry, pads, _rims(pads, gripper.rim_width_mm / px))
+
+
+def _rims(pad_footprints: np.ndarray, width_px: float) -> np.ndarray:
+    """The rim of every pad footprint (..., k, k): its pixels within *width_px* of outside."""
+    import cv2
+
+    r = max(1, round(width_px))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    flat = pad_footprints.reshape(-1, *pad_footprints.shape[-2:])
+    inner = np.stack(
+        [cv2.erode(f.astype(np.uint8), disc, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+         for f in flat]
+    ).astype(bool)
+    return (flat & ~inner).reshape(pad_footprints.shape)
+
+
+def _fewest_pad_pixels(pad_footprints: np.ndarray) -> np.ndarray:
+    """(P,) pixels of each pad at its worst angle, from (A, P, k, k) footprints."""
+    return pad_footprints.sum(axis=(2, 3)).min(axis=0)
+
+
+def _coarsest_pixel(gripper: Gripper, angles: tuple[float, ...]) -> float:
+    """The coarsest pixel (mm, in 0.1 mm steps) at which every pad covers MIN_PAD_PIXELS.
+
+    Searched down from the smallest pad's area: rasterised at an angle, a pad may lose a
+    pixel or two.
+    """
+    tenths = math.floor(math.sqrt(min(gripper.pad_areas_mm2) / MIN_PAD_PIXELS) * 10)
+    for k in range(max(tenths, 1), 1, -1):
+        pads = np.stack([gripper.pad_footprints(k / 10, a) for a in angles])
+        if _fewest_pad_pixels(pads).min() >= MIN_PAD_PIXELS:
+            return k / 10
+    return 0.1
 
 
 def _in_triangles(x: np.ndarray, y: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -254,23 +427,6 @@ def _in_triangles(x: np.ndarray, y: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return inside.reshape(x.shape)
 
 
-def _number(source: str, key: str, value: object, *, positive: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InvalidInputError(f"{source}: `{key}` must be a number, got {value!r}")
-    if positive and value <= 0:
-        raise InvalidInputError(f"{source}: `{key}` must be > 0, got {value!r}")
-    return float(value)
-
-
-def _check_keys(source: str, where: str, table: dict, allowed: set[str]) -> None:
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise InvalidInputError(
-            f"{source}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}"
-            f" in {where} (expected: {', '.join(sorted(allowed))})"
-        )
-
-
 def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "gripper") -> Gripper:
     """Build a :class:`Gripper` from the parsed contents of a gripper TOML file.
 
@@ -280,15 +436,15 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
         Unknown keys or shapes, missing or non-positive sizes, pads and mesh both or
         neither given.
     """
-    _check_keys(path, "the gripper", data, _TOP_KEYS)
+    _checks.known_keys(data, _TOP_KEYS, where=path, what="the gripper")
     gname = data.get("name", name)
     if not isinstance(gname, str) or not gname.strip():
         raise InvalidInputError(f"{path}: `name` must be a non-empty string, got {gname!r}")
     kind = data.get("kind", "vacuum")
     if kind not in KINDS:
         raise InvalidInputError(f"{path}: `kind` must be one of {', '.join(KINDS)}; got {kind!r}")
-    compliance = _number(path, "compliance", data.get("compliance", 1.0))
-    common = {"path": path, **_holding_keys(path, kind, data)}
+    compliance = _checks.positive("compliance", data.get("compliance", 1.0), where=path)
+    common = {"path": path, **_holding_keys(path, kind, data), **_robot_keys(path, data)}
     has_pads, has_mesh = "pads" in data, "mesh" in data
     if has_pads == has_mesh:
         raise InvalidInputError(
@@ -310,14 +466,18 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
         )
         _check_disjoint(gripper)
         return gripper
-    tolerance = _number(path, "contact_tolerance", data.get("contact_tolerance", 0.5))
+    tolerance = _checks.positive(
+        "contact_tolerance", data.get("contact_tolerance", 0.5), where=path
+    )
     mesh_path = data["mesh"]
     if not isinstance(mesh_path, str):
         raise InvalidInputError(f"{path}: `mesh` must be a file path, got {mesh_path!r}")
     units = data.get("mesh_units", "mm")
     full = Path(path).parent / mesh_path if path != "<memory>" else Path(mesh_path)
     tris = _contact_triangles(full, tolerance, units)
-    return Gripper(gname, kind, compliance, contact_triangles_mm=tris, **common)
+    return Gripper(
+        gname, kind, compliance, contact_triangles_mm=tris, mesh_path=str(full), **common
+    )
 
 
 def _holding_keys(path: str, kind: str, data: dict) -> dict:
@@ -327,24 +487,48 @@ def _holding_keys(path: str, kind: str, data: dict) -> dict:
     if not isinstance(switchable, bool):
         raise InvalidInputError(f"{path}: `switchable` must be true or false, got {switchable!r}")
     out["switchable"] = switchable
-    fraction = _number(path, "pad_min_overlap", data.get("pad_min_overlap", 0.9))
+    fraction = _checks.positive("pad_min_overlap", data.get("pad_min_overlap", 0.9), where=path)
     if fraction > 1:
         raise InvalidInputError(f"{path}: `pad_min_overlap` must be in (0, 1], got {fraction!r}")
     out["pad_min_overlap"] = fraction
     if "angle_step" in data:
-        step = _number(path, "angle_step", data["angle_step"])
+        step = _checks.positive("angle_step", data["angle_step"], where=path)
         if step > 360:
             raise InvalidInputError(
                 f"{path}: `angle_step` must be in (0, 360] degrees, got {step!r}"
             )
         out["angle_step_deg"] = step
     if kind == "vacuum":
+        out["seal"] = _checks.choice("seal", data.get("seal", "rim"), SEALS, where=path)
+        out["rim_width_mm"] = _checks.positive(
+            "rim_width", data.get("rim_width", DEFAULT_RIM_WIDTH_MM), where=path
+        )
+        out["max_open_fraction"] = _checks.number(
+            "max_open_fraction", data.get("max_open_fraction", 0.0), low=0.0, high=0.99,
+            where=path,
+        )
+        out["open_derating"] = _checks.number(
+            "open_derating", data.get("open_derating", 1.0), low=0.0, high=1.0, where=path
+        )
         if "holding_n_per_cm2" in data:
             raise InvalidInputError(
                 f"{path}: `holding_n_per_cm2` is for magnetic grippers; a vacuum gripper sets `vacuum_kpa`"
             )
-        out["vacuum_kpa"] = _number(path, "vacuum_kpa", data.get("vacuum_kpa", 60.0))
+        # a vacuum pulls at most the atmosphere's pressure (101.325 kPa at sea level)
+        out["vacuum_kpa"] = _checks.number(
+            "vacuum_kpa",
+            data.get("vacuum_kpa", 60.0),
+            low=0.0,
+            low_open=True,
+            high=ATMOSPHERE_KPA,
+            where=path,
+        )
     else:
+        for key in ("seal", "rim_width", "max_open_fraction", "open_derating"):
+            if key in data:
+                raise InvalidInputError(
+                    f"{path}: `{key}` is for vacuum pads; a magnet holds by contact area"
+                )
         if "vacuum_kpa" in data:
             raise InvalidInputError(
                 f"{path}: `vacuum_kpa` is for vacuum grippers; a magnetic gripper sets `holding_n_per_cm2`"
@@ -353,8 +537,80 @@ def _holding_keys(path: str, kind: str, data: dict) -> dict:
             raise InvalidInputError(
                 f"{path}: a magnetic gripper needs `holding_n_per_cm2` (its rated holding pressure on the part's material)"
             )
-        out["holding_n_per_cm2"] = _number(path, "holding_n_per_cm2", data["holding_n_per_cm2"])
+        out["holding_n_per_cm2"] = _checks.positive(
+            "holding_n_per_cm2", data["holding_n_per_cm2"], where=path
+        )
     return out
+
+
+def _robot_keys(path: str, data: dict) -> dict:
+    """``flange_from_tcp`` (or ``tool_length``), ``approach_distance``, ``retreat_distance``."""
+    out: dict = {}
+    if "flange_from_tcp" in data and "tool_length" in data:
+        raise InvalidInputError(
+            f"{path}: give `flange_from_tcp` or `tool_length`, not both (a tool length L "
+            "is flange_from_tcp = translation(0, 0, L))"
+        )
+    if "tool_length" in data:
+        length = _checks.number("tool_length", data["tool_length"], low=0.0, where=path)
+        out["flange_from_tcp"] = flange_from_tool_length(length)
+    elif "flange_from_tcp" in data:
+        out["flange_from_tcp"] = rigid_transform(
+            "flange_from_tcp", data["flange_from_tcp"], where=path
+        )
+    for key, default in (
+        ("approach_distance", DEFAULT_APPROACH_DISTANCE_MM),
+        ("retreat_distance", DEFAULT_RETREAT_DISTANCE_MM),
+    ):
+        out[f"{key}_mm"] = _checks.number(key, data.get(key, default), low=0.0, where=path)
+    return out
+
+
+def flange_from_tool_length(length_mm: float) -> np.ndarray:
+    """``flange_from_tcp`` of a straight tool: the TCP *length_mm* ahead of the flange along z."""
+    t = np.eye(4)
+    t[2, 3] = length_mm
+    return t
+
+
+#: How far a rotation's columns may be from orthonormal (rounded decimals in a file).
+_ORTHONORMAL_TOLERANCE = 1e-6
+
+
+def rigid_transform(name: str, value: object, *, where: str | None = None) -> np.ndarray:
+    """A 4 x 4 rigid transform from a row-major list of 4 rows of 4 numbers.
+
+    The rotation must be orthonormal with determinant +1 (within 1e-6, so that rounded
+    decimals pass; such a rotation is replaced by the nearest exact one) and the last row
+    must be (0, 0, 0, 1).
+    """
+    from scipy.spatial.transform import Rotation
+
+    prefix = f"{where}: " if where else ""
+    rows = value if isinstance(value, list | tuple) else None
+    if rows is None or len(rows) != 4 or not all(isinstance(r, list | tuple) for r in rows):
+        raise InvalidInputError(
+            f"{prefix}`{name}` must be a 4 x 4 matrix: a list of 4 rows of 4 numbers, got {value!r}"
+        )
+    m = np.array([_checks.vector(f"{name} row {i + 1}", r, 4, where=where)
+                  for i, r in enumerate(rows)])
+    if not np.allclose(m[3], (0.0, 0.0, 0.0, 1.0), rtol=0.0, atol=1e-12):
+        raise InvalidInputError(
+            f"{prefix}`{name}` must end with the row [0, 0, 0, 1], got {m[3].tolist()}"
+        )
+    r = m[:3, :3]
+    error = float(np.abs(r.T @ r - np.eye(3)).max())
+    if error > _ORTHONORMAL_TOLERANCE or np.linalg.det(r) < 0:
+        what = "a reflection (determinant -1)" if np.linalg.det(r) < 0 else (
+            f"off orthonormal by {error:.2g}"
+        )
+        raise InvalidInputError(
+            f"{prefix}`{name}` must be a rigid transform: its rotation (the upper left "
+            f"3 x 3) is {what}"
+        )
+    if error > 1e-12:  # keep exact input exact; snap rounded decimals onto a rotation
+        m[:3, :3] = Rotation.from_matrix(r).as_matrix()
+    return m
 
 
 def _check_disjoint(gripper: Gripper) -> None:
@@ -375,14 +631,17 @@ def _pad(source: str, index: int, table: dict) -> Pad:
         raise InvalidInputError(
             f"{source}: {where}: unknown pad shape {shape!r} (expected one of {', '.join(_PAD_KEYS)})"
         )
-    _check_keys(source, where, table, _PAD_KEYS[shape])
-    x = _number(source, f"{where} x", table.get("x", 0.0), positive=False)
-    y = _number(source, f"{where} y", table.get("y", 0.0), positive=False)
+    _checks.known_keys(table, _PAD_KEYS[shape], where=source, what=where)
+    x = _checks.number(f"{where} x", table.get("x", 0.0), where=source)
+    y = _checks.number(f"{where} y", table.get("y", 0.0), where=source)
     if shape == "circle":
         if "diameter" not in table:
             raise InvalidInputError(f"{source}: {where}: a circle pad needs `diameter`")
         return Pad(
-            "circle", x, y, diameter_mm=_number(source, f"{where} diameter", table["diameter"])
+            "circle",
+            x,
+            y,
+            diameter_mm=_checks.positive(f"{where} diameter", table["diameter"], where=source),
         )
     for key in ("width", "height"):
         if key not in table:
@@ -391,9 +650,9 @@ def _pad(source: str, index: int, table: dict) -> Pad:
         "rect",
         x,
         y,
-        width_mm=_number(source, f"{where} width", table["width"]),
-        height_mm=_number(source, f"{where} height", table["height"]),
-        angle_deg=_number(source, f"{where} angle", table.get("angle", 0.0), positive=False),
+        width_mm=_checks.positive(f"{where} width", table["width"], where=source),
+        height_mm=_checks.positive(f"{where} height", table["height"], where=source),
+        angle_deg=_checks.number(f"{where} angle", table.get("angle", 0.0), where=source),
     )
 
 

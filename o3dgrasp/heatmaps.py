@@ -27,20 +27,21 @@ Sums over the footprint are computed by FFT correlation.  The part's spectra
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import scipy.fft
 
-from o3dgrasp.errors import InvalidInputError
+from . import _checks
+from .errors import InvalidInputError
 
 __all__ = [
     "PartSpectra",
     "cog_heatmap",
     "collision_mask",
     "correlate_spectrum",
-    "normalise",
     "overlap_counts",
     "paper_roughness",
     "part_spectra",
@@ -99,15 +100,9 @@ class PartSpectra:
 
 def _check_view(mask: np.ndarray, height_mm: np.ndarray | None = None) -> np.ndarray:
     """Return ``mask`` as a 2-D bool array; check ``height_mm`` has its shape."""
-    mask = np.asarray(mask)
-    if mask.ndim != 2:
-        raise InvalidInputError(f"mask must be a 2-D array, got shape {mask.shape}")
+    mask = _checks.array_2d("mask", mask)
     if height_mm is not None:
-        shape = np.shape(height_mm)
-        if shape != mask.shape:
-            raise InvalidInputError(
-                f"height_mm has shape {shape}, expected the mask's shape {mask.shape}"
-            )
+        _checks.array_2d("height_mm", height_mm, shape=mask.shape)
     return mask.astype(bool, copy=False)
 
 
@@ -123,10 +118,7 @@ def _check_footprint(footprint: np.ndarray) -> np.ndarray:
 
 
 def _check_pixel_size(pixel_size_mm: float) -> float:
-    pixel_size_mm = float(pixel_size_mm)
-    if not (np.isfinite(pixel_size_mm) and pixel_size_mm > 0):
-        raise InvalidInputError(f"pixel_size_mm must be finite and > 0, got {pixel_size_mm}")
-    return pixel_size_mm
+    return _checks.positive("pixel_size_mm", pixel_size_mm)
 
 
 # --------------------------------------------------------------------------------------------
@@ -303,10 +295,31 @@ def overlap_counts(spectra: PartSpectra, footprint: np.ndarray) -> np.ndarray:
 def _check_moment_range(kernels: np.ndarray) -> None:
     """Raise if n * Sxx could reach 2**53, beyond which the integer moments are not exact."""
     n_max = kernels[0].sum()
-    if n_max * max(kernels[3].sum(), kernels[5].sum()) >= 2.0**53:
+    if n_max * max(kernels[3].sum(), kernels[5].sum()) >= _MOMENT_LIMIT:
         raise InvalidInputError(
             f"footprint of shape {kernels.shape[1:]} is too large for exact plane moments"
         )
+
+
+_MOMENT_LIMIT = 2.0**53
+
+
+def plane_moment_pixel_mm(footprint: np.ndarray, *, pixel_size_mm: float) -> float | None:
+    """The pixel size (mm, rounded up to 0.1) at which *footprint*'s plane moments are exact,
+    or None if they are at *pixel_size_mm* already (:func:`plane_residual_rms`).
+
+    The moment n * Sxx grows with the sixth power of the footprint's size in pixels, so a
+    pad too large for exact moments fits at a coarser pixel.
+    """
+    footprint = _check_footprint(footprint)
+    kh, kw = footprint.shape
+    di, dj = np.mgrid[-(kh // 2) : kh // 2 + 1, -(kw // 2) : kw // 2 + 1].astype(np.float64)
+    n = float(footprint.sum())
+    moment = n * max(float((footprint * dj * dj).sum()), float((footprint * di * di).sum()))
+    if moment < _MOMENT_LIMIT:
+        return None
+    needed = pixel_size_mm * (moment / _MOMENT_LIMIT) ** (1 / 6) * 1.02
+    return math.ceil(needed * 10.0) / 10.0
 
 
 def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -548,9 +561,7 @@ def smoothness_score(roughness_mm: np.ndarray, *, compliance_mm: float) -> np.nd
     (H, W) float64
         ``clip(1 - roughness_mm / compliance_mm, 0, 1)``, 0 where the roughness is NaN.
     """
-    compliance_mm = float(compliance_mm)
-    if not (np.isfinite(compliance_mm) and compliance_mm > 0):
-        raise InvalidInputError(f"compliance_mm must be finite and > 0, got {compliance_mm}")
+    compliance_mm = _checks.positive("compliance_mm", compliance_mm)
     score = np.clip(1.0 - np.asarray(roughness_mm, dtype=np.float64) / compliance_mm, 0.0, 1.0)
     return np.where(np.isnan(score), 0.0, score)
 
@@ -621,35 +632,3 @@ def cog_heatmap(
     d = np.hypot(x[None, :], y[:, None])
     return np.maximum(d[mask].max() - d, 0.0)
 
-
-def normalise(heatmap: np.ndarray, where: np.ndarray) -> np.ndarray:
-    """Scale a heatmap by its maximum over ``where`` (the paper's H-tilde, eq. 4).
-
-    Parameters
-    ----------
-    heatmap : (H, W) float
-        Heatmap values; NaN allowed.
-    where : (H, W) bool
-        Pixels whose maximum sets the scale (usually the mask).
-
-    Returns
-    -------
-    (H, W) float64
-        ``heatmap / max(heatmap[where])`` (NaN ignored in the maximum, NaN -> 0 in the result);
-        all zeros if ``where`` selects no finite value or that maximum is <= 0.
-    """
-    heatmap = np.asarray(heatmap, dtype=np.float64)
-    where = np.asarray(where, dtype=bool)
-    if where.shape != heatmap.shape:
-        raise InvalidInputError(
-            f"where has shape {where.shape}, expected the heatmap's shape {heatmap.shape}"
-        )
-    values = heatmap[where]
-    values = values[~np.isnan(values)]
-    if values.size == 0:
-        return np.zeros(heatmap.shape)
-    top = values.max()
-    if not top > 0:
-        return np.zeros(heatmap.shape)
-    scaled = heatmap / top
-    return np.where(np.isnan(scaled), 0.0, scaled)

@@ -14,12 +14,16 @@ from typing import Any
 
 import numpy as np
 
+from . import _checks
 from .errors import InvalidInputError
 from .settings import UNITS_TO_MM, check_units
 
-__all__ = ["Part", "load_part", "make_part", "mesh_properties"]
+__all__ = ["Body", "Part", "load_bodies", "load_part", "make_part", "mesh_properties"]
 
 logger = logging.getLogger(__name__)
+
+#: A part read as mm that is smaller than this across is most likely in metres.
+_TINY_MM = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +53,13 @@ class Part:
     seen_from : (3,) float64 or None
         For a one-sided scan: unit vector, object frame, from the part towards the
         sensor; only the view facing it is used.  None for a CAD mesh.
+    body : str
+        Which body of its file this is, as ``--body`` picks it (its name, else its
+        index); "" when the file holds one body.
+    plane_normals : (M, 3) float64 or None
+        For each triangle on a planar CAD face (a STEP file's B-rep), the plane's exact
+        unit normal; NaN rows for the other triangles.  None when the source knows no
+        faces (meshes, scans).
     """
 
     path: str
@@ -60,10 +71,18 @@ class Part:
     area_mm2: float
     center_of_gravity_mm: np.ndarray
     seen_from: np.ndarray | None = None
+    body: str = ""
+    plane_normals: np.ndarray | None = None
 
     @property
     def mm_per_unit(self) -> float:
         return UNITS_TO_MM[self.units]
+
+    @property
+    def probably_metres(self) -> bool:
+        """Read as mm but under 2 mm across: most likely a file in metres (``--units m``)."""
+        extent = float(np.ptp(self.vertices_mm, axis=0).max())
+        return self.units == "mm" and extent < _TINY_MM
 
     @property
     def bbox_mm(self) -> tuple[np.ndarray, np.ndarray]:
@@ -71,9 +90,12 @@ class Part:
 
 
 def mesh_properties(
-    vertices: np.ndarray, triangles: np.ndarray
+    vertices: np.ndarray, triangles: np.ndarray, *, closed: bool | None = None
 ) -> tuple[bool, float | None, float, np.ndarray]:
     """Closedness, volume, area and centre of gravity of a triangle mesh.
+
+    *closed* overrides the edge test (:func:`is_closed`) when the caller judged it on a
+    fuller triangle set (with zero-area slivers that the volume sum does not need).
 
     Returns
     -------
@@ -88,7 +110,7 @@ def mesh_properties(
     cross = np.cross(v1 - v0, v2 - v0)
     areas = 0.5 * np.linalg.norm(cross, axis=1)
     area = float(areas.sum())
-    closed = is_closed(triangles)
+    closed = is_closed(triangles) if closed is None else closed
     if closed:
         # Signed tetrahedra against a reference point inside the bounding box keep the
         # sums well conditioned for parts far from the origin.
@@ -115,16 +137,6 @@ def is_closed(triangles: np.ndarray) -> bool:
     return bool(np.isin(forward, backward, assume_unique=True).all())
 
 
-def reject_non_finite(points: np.ndarray, *, path: str, what: str) -> None:
-    """Raise :class:`InvalidInputError` naming how many rows of (N, 3) *points* are NaN/inf."""
-    bad = ~np.isfinite(points).all(axis=1)
-    if bad.any():
-        raise InvalidInputError(
-            f"{path}: {int(bad.sum())} {what} have NaN or infinite coordinates "
-            f"(first at index {int(np.flatnonzero(bad)[0])})"
-        )
-
-
 def make_part(
     vertices: np.ndarray,
     triangles: np.ndarray,
@@ -132,12 +144,15 @@ def make_part(
     path: str = "<memory>",
     units: str = "mm",
     seen_from: np.ndarray | None = None,
+    body: str = "",
+    plane_normals: np.ndarray | None = None,
 ) -> Part:
     """Check a raw mesh and build a :class:`Part` (vertices scaled from *units* to mm).
 
     Duplicate vertices are merged (STL stores every triangle corner separately) and
     degenerate triangles dropped.  *seen_from* marks a one-sided scan (see
-    :attr:`Part.seen_from`).
+    :attr:`Part.seen_from`); *body* and *plane_normals* (one row per triangle) are kept
+    as :attr:`Part.body` and :attr:`Part.plane_normals`.
 
     Raises
     ------
@@ -146,17 +161,19 @@ def make_part(
         triangle with a non-zero area.
     """
     check_units(units)
-    vertices = np.asarray(vertices, dtype=np.float64)
-    triangles = np.asarray(triangles, dtype=np.int64)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
-        raise InvalidInputError(f"{path}: the mesh has no vertices")
-    if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
-        raise InvalidInputError(f"{path}: the mesh has no triangles")
-    reject_non_finite(vertices, path=path, what="vertices")
-    if triangles.min() < 0 or triangles.max() >= len(vertices):
-        raise InvalidInputError(f"{path}: triangle indices out of range")
+    vertices, triangles = _checked_mesh(vertices, triangles, path=path)
     unique, inverse = np.unique(vertices, axis=0, return_inverse=True)
     triangles = inverse.reshape(-1)[triangles]
+    # Closedness is judged with the zero-area slivers in: a sliver whose corners are
+    # distinct but collinear (CAD exporters write them along arcs and slots) still joins
+    # its neighbours' edges, and dropping it first would open a closed mesh.  Only a
+    # triangle with a repeated corner joins nothing.
+    distinct = (
+        (triangles[:, 0] != triangles[:, 1])
+        & (triangles[:, 1] != triangles[:, 2])
+        & (triangles[:, 2] != triangles[:, 0])
+    )
+    watertight = bool(distinct.any()) and is_closed(triangles[distinct])
     v0, v1, v2 = (unique[triangles[:, k]] for k in range(3))
     area2 = np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
     scale = float(np.ptp(unique, axis=0).max())
@@ -164,22 +181,54 @@ def make_part(
     if not keep.any():
         raise InvalidInputError(f"{path}: every triangle has zero area")
     triangles = triangles[keep]
+    if plane_normals is not None:
+        plane_normals = np.asarray(plane_normals, dtype=np.float64)
+        if plane_normals.shape != (len(keep), 3):
+            raise InvalidInputError(
+                f"{path}: plane_normals must have one row per triangle ({len(keep)}, 3), "
+                f"got {plane_normals.shape}"
+            )
+        plane_normals = plane_normals[keep]
     used = np.unique(triangles)
     remap = np.full(len(unique), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     vertices_mm = unique[used] * UNITS_TO_MM[units]
     triangles = remap[triangles]
-    closed, volume, area, cog = mesh_properties(vertices_mm, triangles)
-    extent = float(np.ptp(vertices_mm, axis=0).max())
-    if units == "mm" and extent < 2.0:
+    closed, volume, area, cog = mesh_properties(vertices_mm, triangles, closed=watertight)
+    part = Part(
+        path,
+        units,
+        vertices_mm,
+        triangles,
+        closed,
+        volume,
+        area,
+        cog,
+        _direction(seen_from),
+        body,
+        plane_normals,
+    )
+    if part.probably_metres:
         logger.warning(
             "%s: the part is only %.3g mm across; if the file is in metres, pass --units m",
             path,
-            extent,
+            float(np.ptp(vertices_mm, axis=0).max()),
         )
-    return Part(
-        path, units, vertices_mm, triangles, closed, volume, area, cog, _direction(seen_from)
-    )
+    return part
+
+
+def _checked_mesh(vertices, triangles, *, path: str) -> tuple[np.ndarray, np.ndarray]:
+    """*vertices* (N, 3) float64 and *triangles* (M, 3) int64, or a one-line error."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
+        raise InvalidInputError(f"{path}: the mesh has no vertices")
+    if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
+        raise InvalidInputError(f"{path}: the mesh has no triangles")
+    _checks.finite_rows(vertices, where=path, what="vertices")
+    if triangles.min() < 0 or triangles.max() >= len(vertices):
+        raise InvalidInputError(f"{path}: triangle indices out of range")
+    return vertices, triangles
 
 
 def _direction(seen_from) -> np.ndarray | None:
@@ -192,15 +241,78 @@ def _direction(seen_from) -> np.ndarray | None:
     return d / norm
 
 
-def load_part(
+@dataclass(frozen=True, slots=True)
+class Body:
+    """One body of a part file (:func:`load_bodies`).
+
+    Attributes
+    ----------
+    index : int
+        Its number in the file's list, from 1, largest surface area first.
+    name : str
+        The name the file gives it (a STEP part's product name, ``NAME#k`` for the k-th
+        solid or instance of that name), "" for a piece of a mesh file.
+    part : Part
+        The body alone, in the file's frame and units.
+    """
+
+    index: int
+    name: str
+    part: Part
+
+    @property
+    def label(self) -> str:
+        """How ``--body`` picks it: its name, else its index."""
+        return self.name or str(self.index)
+
+    def describe(self) -> str:
+        """``2 bracket_b (150 x 80 x 50 mm, closed)``: index, name, size in the file's units."""
+        size = np.ptp(self.part.vertices_mm, axis=0) / self.part.mm_per_unit
+        extent = " x ".join(f"{x:.4g}" for x in size)
+        kind = "closed" if self.part.closed else "open"
+        name = f" {self.name}" if self.name else ""
+        return f"{self.index}{name} ({extent} {self.part.units}, {kind})"
+
+
+def load_bodies(
     path: str | os.PathLike[str],
     *,
-    units: str = "mm",
+    units: str | None = None,
     source: str | None = None,
     pixel_size_mm: float = 1.0,
     options: Mapping[str, Any] | None = None,
+) -> list[Body]:
+    """Every body of a part file, each as its own :class:`Part`, largest first.
+
+    The file is read as :func:`load_part` reads it (same parameters) and split into its
+    bodies (:mod:`o3dgrasp.bodies`): a STEP file's parts (and the solids inside each),
+    a mesh file's connected pieces; a piece inside another is part of it. A one-sided
+    scan is never split.
+
+    Examples
+    --------
+    >>> for body in load_bodies("samples/parts/two_bodies.step"):  # doctest: +SKIP
+    ...     print(body.describe())
+    1 bracket_b (150 x 80 x 50 mm, closed)
+    2 plate_a (120 x 80 x 2 mm, closed)
+    """
+    geometry = _read(
+        path, units=units, source=source, pixel_size_mm=pixel_size_mm, options=options
+    )
+    return _bodies(geometry, path=str(path))
+
+
+def load_part(
+    path: str | os.PathLike[str],
+    *,
+    units: str | None = None,
+    source: str | None = None,
+    pixel_size_mm: float = 1.0,
+    options: Mapping[str, Any] | None = None,
+    body: str | int | None = None,
 ) -> Part:
-    """Load a part from a mesh (STL, OBJ, PLY, OFF, GLB/GLTF), a scan, or a plugin's format.
+    """Load a part from a mesh (STL, OBJ, PLY, OFF, GLB/GLTF), a STEP file, a scan, or a
+    plugin's format.
 
     The file is read by a geometry source (:mod:`o3dgrasp.sources`): the one named by
     *source*, or else the first installed source that accepts the file by its content
@@ -210,43 +322,131 @@ def load_part(
     ----------
     path : path-like
         The part file.
-    units : {"mm", "m", "in"}
+    units : {"mm", "m", "in"}, optional
         The file's length unit; everything inside works in mm and results are reported
-        back in this unit.
+        back in this unit.  Default: the unit a STEP file declares, else mm.  A unit that
+        contradicts a STEP file's declaration is an error.
     source : str, optional
         Name of the source to read it with (``o3dgrasp sources`` lists them).
     pixel_size_mm : float
         The pixel size the part will be projected at; a point cloud is resolved at it
         (pass the same value as ``Settings.pixel_size_mm``).  Meshes ignore it.
     options : mapping, optional
-        Source-specific options, e.g. ``{"sensor": "-z"}`` for a point cloud.
+        Source-specific options, e.g. ``{"sensor": "-z"}`` for a point cloud or
+        ``{"linear": 0.01}`` for a STEP file's tessellation.
+    body : str or int, optional
+        Which body of a file with several (:func:`load_bodies`): its name or its index
+        (from 1, largest first).  Needed when the file holds more than one.
 
     Returns
     -------
     Part
+
+    Raises
+    ------
+    InvalidInputError
+        Besides bad geometry: the file holds several bodies and *body* is None (the
+        message lists them with their sizes), or *body* names none of them.
 
     Examples
     --------
     >>> part = load_part("samples/parts/plate_holes.stl")  # doctest: +SKIP
     >>> part.center_of_gravity_mm  # doctest: +SKIP
     >>> scan = load_part("scan.ply", pixel_size_mm=0.5, options={"sensor": "+z"})  # doctest: +SKIP
+    >>> bracket = load_part("samples/parts/two_bodies.step", body="bracket_b")  # doctest: +SKIP
     """
-    from .settings import _positive
+    geometry = _read(
+        path, units=units, source=source, pixel_size_mm=pixel_size_mm, options=options
+    )
+    return choose_body(_bodies(geometry, path=str(path)), body, path=str(path)).part
+
+
+def _read(path, *, units, source, pixel_size_mm, options):
     from .sources import LoadOptions, read_geometry
 
-    check_units(units)
+    if units is not None:
+        check_units(units)
     load_options = LoadOptions(
         units=units,
-        pixel_size_mm=_positive("pixel_size_mm", pixel_size_mm),
+        pixel_size_mm=_checks.positive("pixel_size_mm", pixel_size_mm),
         params=options or {},
     )
     name, geometry = read_geometry(path, load_options, source=source)
     if geometry.summary:
         logger.info("%s: read by the %r source: %s", path, name, geometry.summary)
-    return make_part(
-        geometry.vertices,
-        geometry.triangles,
-        path=str(path),
-        units=geometry.units,
-        seen_from=geometry.seen_from,
+    return geometry
+
+
+def _bodies(geometry, *, path: str) -> list[Body]:
+    """The geometry's bodies as parts (one part, unchanged, when it holds one)."""
+    from .bodies import split_bodies
+
+    units = geometry.units or "mm"
+    vertices, triangles = _checked_mesh(geometry.vertices, geometry.triangles, path=path)
+    normals = geometry.plane_normals
+    whole = {"path": path, "units": units, "seen_from": geometry.seen_from}
+    if geometry.seen_from is not None:  # a one-sided scan is one skin: never split
+        return [Body(1, "", make_part(vertices, triangles, plane_normals=normals, **whole))]
+    found = split_bodies(vertices, triangles, groups=geometry.bodies)
+    if len(found) == 1 and len(found[0].triangles) == len(triangles):
+        return [Body(1, found[0].name, make_part(
+            vertices, triangles, plane_normals=normals, **whole
+        ))]
+    bodies = []
+    for index, b in enumerate(found, start=1):
+        label = b.name or (str(index) if len(found) > 1 else "")
+        rows = b.triangles
+        part = make_part(
+            vertices,
+            triangles[rows],
+            body=label if len(found) > 1 else "",
+            plane_normals=None if normals is None else np.asarray(normals)[rows],
+            **whole,
+        )
+        bodies.append(Body(index, b.name, part))
+    return bodies
+
+
+def choose_body(bodies: list[Body], body: str | int | None, *, path: str) -> Body:
+    """The body *body* names (its name or index), or the only one.
+
+    Raises
+    ------
+    InvalidInputError
+        Several bodies and *body* is None, or *body* matches none (or several names).
+    """
+    if body is None:
+        if len(bodies) == 1:
+            return bodies[0]
+        raise InvalidInputError(
+            f"{path}: the file holds {len(bodies)} bodies: {_listing(bodies)}; pick one with "
+            "--body NAME or --body INDEX (a catalogue batch takes every body)"
+        )
+    if isinstance(body, bool) or not isinstance(body, int | str):
+        raise InvalidInputError(f"`body` must be a name or an index, got {body!r}")
+    text = str(body).strip()
+    named = [b for b in bodies if b.name and b.name == text]
+    if len(named) == 1:
+        return named[0]
+    if len(named) > 1:
+        raise InvalidInputError(
+            f"{path}: {len(named)} bodies are named {text!r}: {_listing(named)}; "
+            "pick one by its index (--body INDEX)"
+        )
+    if text.isdigit() and 1 <= int(text) <= len(bodies):
+        return bodies[int(text) - 1]
+    prefix = [b for b in bodies if b.name.split("#")[0] == text]
+    if prefix:
+        raise InvalidInputError(
+            f"{path}: {len(prefix)} bodies come from {text!r}: {_listing(prefix)}; "
+            "pick one by its name or index"
+        )
+    raise InvalidInputError(
+        f"{path}: no body {text!r}: the file holds {len(bodies)} "
+        f"bod{'y' if len(bodies) == 1 else 'ies'}: {_listing(bodies)}"
     )
+
+
+def _listing(bodies: list[Body], *, most: int = 12) -> str:
+    shown = ", ".join(b.describe() for b in bodies[:most])
+    return shown + (f" and {len(bodies) - most} more" if len(bodies) > most else "")

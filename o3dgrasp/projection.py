@@ -11,23 +11,22 @@ and ``object_from_pixel`` maps it into the object frame (the file's axes, mm).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from .errors import InvalidInputError
 from .frames import principal_frame, world_frame
 from .part import Part
+from .settings import VIEW_NAMES
 
-__all__ = ["VIEW_NAMES", "View", "project_part", "view_frame"]
+__all__ = ["VIEW_NAMES", "View", "apply_seen_rule", "project_part", "view_frame", "view_slug"]
 
-VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")
 # Image x axis of each view, in the part frame; image y = view axis x image x (right-handed).
 _IMAGE_X = {"z": np.array([1.0, 0, 0]), "x": np.array([0, 1.0, 0]), "y": np.array([1.0, 0, 0])}
 _MARGIN_MM = 1.0
-#: A view of more pixels than this is refused: its heatmaps would need gigabytes.  (A
-#: 2 x 2 m sheet at 1 mm is 4 million; the usual cause is a part read in the wrong units.)
-MAX_VIEW_PIXELS = 4_000_000
 # Neighbouring pixels more than this apart in height straddle a step (_resolve_steps)...
 _STEP_MM = 0.5
 # ... if the pixel centre's height is one of its quarter points' (a step, not a slope).
@@ -96,11 +95,16 @@ class View:
         return ((np.asarray(points_mm, dtype=np.float64) - t) @ r)[..., :2]
 
 
-def view_frame(part: Part, views: str = "principal") -> np.ndarray:
+def view_frame(part: Part, view_axes: str = "principal") -> np.ndarray:
     """``object_from_frame`` of the frame the six views are taken in (4, 4), mm."""
-    if views == "world":
+    if view_axes == "world":
         return world_frame(part.center_of_gravity_mm)
-    frame = principal_frame(part.vertices_mm, part.triangles, part.center_of_gravity_mm)
+    frame = principal_frame(
+        part.vertices_mm,
+        part.triangles,
+        part.center_of_gravity_mm,
+        plane_normals=getattr(part, "plane_normals", None),
+    )
     if part.seen_from is not None and frame[:3, 2] @ part.seen_from < 0:
         # A one-sided scan is a sheet with no thickness, so the centre of gravity cannot
         # tell its sides apart: the sensor's side is the top (+z), turned about x.
@@ -112,8 +116,9 @@ def project_part(
     part: Part,
     *,
     pixel_size_mm: float = 1.0,
-    views: str = "principal",
+    view_axes: str = "principal",
     min_view_fraction: float = 0.6,
+    max_view_pixels: int | None = None,
 ) -> tuple[View, ...]:
     """Project *part* from its six sides.
 
@@ -123,11 +128,14 @@ def project_part(
     pixel_size_mm : float
         Pixel edge; pixel centres sit at half-pixel offsets from the corner of the part's
         extent, so a face covers as many pixels as its area in pixels.
-    views : {"principal", "world"}
+    view_axes : {"principal", "world"}
         Take the views along the part's principal axes or the file's own axes.
     min_view_fraction : float
         Views with fewer valid pixels than this fraction of the largest view's count
         are marked ``kept=False`` (paper 3.1, 60 %).
+    max_view_pixels : int, optional
+        Refuse, before casting, a part whose largest view would have more pixels (the
+        pipeline passes what fits in memory, :func:`o3dgrasp.fusion.view_pixels_that_fit`).
 
     Returns
     -------
@@ -137,13 +145,13 @@ def project_part(
     from ._open3d import import_open3d
 
     o3d = import_open3d()
-    object_from_frame = view_frame(part, views)
+    object_from_frame = view_frame(part, view_axes)
     rotation = object_from_frame[:3, :3]
     # Rays are cast in the view frame, centred on the centre of gravity: small float32
     # coordinates keep hits precise for parts far from the file's origin.
     local = (part.vertices_mm - object_from_frame[:3, 3]) @ rotation
     lo, hi = local.min(axis=0), local.max(axis=0)
-    _check_image_size(part, hi - lo, pixel_size_mm)
+    _check_image_size(part, hi - lo, pixel_size_mm, limit=max_view_pixels)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(local.astype(np.float32), part.triangles.astype(np.uint32))
 
@@ -162,10 +170,11 @@ def project_part(
         ys = lo_p[1] + (np.arange(rows) + 0.5) * pixel_size_mm
         start = hi_p[2] + _MARGIN_MM
         origins = xs[None, :, None] * image_x + ys[:, None, None] * image_y + start * view_axis
-        cast = _caster(o3d, scene, view_axis, start, lo_p[2])
+        cast = _caster(o3d, scene, view_axis=view_axis, start=start, floor=lo_p[2])
         height, n_local = cast(origins)
         mask = np.isfinite(height)
-        _resolve_steps(height, n_local, mask, origins, image_x, image_y, pixel_size_mm, cast)
+        rays = _Rays(origins, image_x, image_y, float(pixel_size_mm), cast)
+        _resolve_steps(height, n_local, mask, rays=rays)
         height = height.astype(np.float32)
         normals = np.where(mask[..., None], n_local @ rotation.T, 0.0).astype(np.float32)
         frame_from_pixel = np.eye(4)
@@ -183,17 +192,22 @@ def project_part(
             )
         )
     if not any(v.valid_pixels for v in result):
+        advice = (
+            "if the file is in metres, pass --units m"
+            if part.probably_metres
+            else "use a smaller --pixel-size"
+        )
         raise InvalidInputError(
             f"{part.path}: at {pixel_size_mm:g} mm pixels no ray hits the part "
-            f"({_size_text(part, hi - lo)}): use a smaller --pixel-size"
+            f"({_size_text(part, hi - lo)}): {advice}"
         )
     result = _apply_view_rule(result, min_view_fraction)
     if part.seen_from is not None:
-        result = _apply_seen_rule(result, part.seen_from)
+        result = apply_seen_rule(result, part.seen_from)
     return tuple(result)
 
 
-def _caster(o3d, scene, view_axis: np.ndarray, start: float, floor: float):
+def _caster(o3d, scene, *, view_axis: np.ndarray, start: float, floor: float):
     """Cast rays along -*view_axis* from *origins* (..., 3) in the plane at *start*.
 
     The function returned gives heights above *floor* (NaN where a ray misses) and the
@@ -213,7 +227,21 @@ def _caster(o3d, scene, view_axis: np.ndarray, start: float, floor: float):
     return cast
 
 
-def _resolve_steps(height, normals, mask, origins, image_x, image_y, pixel_size_mm, cast) -> None:
+@dataclass(frozen=True, slots=True)
+class _Rays:
+    """How one view casts: the pixel-centre ray origins (H, W, 3), the image axes and the
+    pixel size that place a pixel's quarter points, and the caster of :func:`_caster`."""
+
+    origins: np.ndarray
+    image_x: np.ndarray
+    image_y: np.ndarray
+    pixel_size_mm: float
+    cast: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def _resolve_steps(
+    height: np.ndarray, normals: np.ndarray, mask: np.ndarray, *, rays: _Rays
+) -> None:
     """Pixels a step crosses show its upper level when two of their quarter points do.
 
     A ray through the pixel centre decides which side of a step the pixel is on.  When
@@ -238,24 +266,18 @@ def _resolve_steps(height, normals, mask, origins, image_x, image_y, pixel_size_
         near[tuple(lead)] |= jump
         near[tuple(trail)] |= jump
     # and their 8 neighbours: a step's corner may reach into a pixel diagonally
-    grown = near.copy()
-    grown[1:] |= near[:-1]
-    grown[:-1] |= near[1:]
-    near = grown.copy()
-    near[:, 1:] |= grown[:, :-1]
-    near[:, :-1] |= grown[:, 1:]
-    near &= mask
+    near = cv2.dilate(near.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & mask
     rows, cols = np.nonzero(near)
     if not len(rows):
         return
-    quarter = 0.25 * pixel_size_mm
+    quarter = 0.25 * rays.pixel_size_mm
     offsets = np.array([(-1, -1), (1, -1), (-1, 1), (1, 1)], np.float64) * quarter
     points = (
-        origins[rows, cols][:, None, :].astype(np.float64)
-        + offsets[None, :, :1] * image_x
-        + offsets[None, :, 1:] * image_y
+        rays.origins[rows, cols][:, None, :].astype(np.float64)
+        + offsets[None, :, :1] * rays.image_x
+        + offsets[None, :, 1:] * rays.image_y
     )
-    sub_h, sub_n = cast(points)  # (n, 4), (n, 4, 3)
+    sub_h, sub_n = rays.cast(points)  # (n, 4), (n, 4, 3)
     hits = np.isfinite(sub_h)
     z = np.where(hits, sub_h, -np.inf)
     second = np.argsort(-z, axis=1, kind="stable")[:, 1]  # the second-highest quarter point
@@ -271,16 +293,19 @@ def _resolve_steps(height, normals, mask, origins, image_x, image_y, pixel_size_
     normals[rows[k], cols[k]] = sub_n[k, second[k]]
 
 
-def _check_image_size(part: Part, size_mm: np.ndarray, pixel_size_mm: float) -> None:
-    """Refuse a part whose largest view would exceed :data:`MAX_VIEW_PIXELS`."""
+def _check_image_size(
+    part: Part, size_mm: np.ndarray, pixel_size_mm: float, *, limit: int | None
+) -> None:
+    """Refuse a part whose largest view would exceed *limit* pixels (None: no limit)."""
     a, b = sorted((float(x) for x in size_mm), reverse=True)[:2]
     pixels = _pixel_count(a, pixel_size_mm) * _pixel_count(b, pixel_size_mm)
-    if pixels > MAX_VIEW_PIXELS:
-        needed = math.ceil(math.sqrt(a * b / MAX_VIEW_PIXELS) * 10.0) / 10.0
+    if limit is not None and pixels > limit:
+        needed = math.ceil(math.sqrt(a * b / limit) * 10.0) / 10.0
         raise InvalidInputError(
             f"{part.path}: the part is {_size_text(part, size_mm)}, so at {pixel_size_mm:g} mm "
-            f"pixels its largest view would have {pixels:,} pixels (at most "
-            f"{MAX_VIEW_PIXELS:,}): check --units, or use --pixel-size {needed:g} or more"
+            f"pixels its largest view would have {pixels:,} pixels, more than this run fits "
+            f"in the memory available ({limit:,}): check --units, or use --pixel-size "
+            f"{needed:g} or more"
         )
 
 
@@ -311,11 +336,25 @@ def _apply_view_rule(views: list[View], min_fraction: float) -> list[View]:
     return out
 
 
-def _apply_seen_rule(views: list[View], seen_from: np.ndarray) -> list[View]:
+def apply_seen_rule(views, seen_from: np.ndarray) -> list[View]:
     """Keep only the view that looks at a one-sided scan from its sensor's side.
 
     The other views show the back of the scanned skin or walls inferred between its
     steps, never surfaces the sensor saw, so grasps there would be guesses.
+    :func:`project_part` applies it to a part with :attr:`~o3dgrasp.part.Part.seen_from`;
+    it is public so that a CAD part can be run as a one-sided scan sees it.
+
+    Parameters
+    ----------
+    views : sequence of View
+    seen_from : (3,) float
+        From the part towards the sensor, object frame (need not be unit length).
+
+    Returns
+    -------
+    list of View
+        The same views; every kept one but the view facing *seen_from* most (the
+        largest ``-direction @ seen_from``) is marked ``kept=False`` with a reason.
     """
     facing = [float(-v.direction @ seen_from) for v in views]
     best = int(np.argmax(facing))
@@ -329,3 +368,12 @@ def _apply_seen_rule(views: list[View], seen_from: np.ndarray) -> list[View]:
             )
         out.append(v)
     return out
+
+
+def view_slug(name: str) -> str:
+    """A view's name in paths: ``"+z"`` -> ``"z_pos"``, ``"-x"`` -> ``"x_neg"``.
+
+    The one spelling of a view outside its own name (a ``+`` would need escaping in a Rerun
+    entity path); recordings use it, so changing it changes their entity paths.
+    """
+    return f"{name[1]}_{'pos' if name[0] == '+' else 'neg'}"

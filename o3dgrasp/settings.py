@@ -6,19 +6,33 @@ Every length is in millimetres (the internal unit), whatever units the part file
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field, fields
 
+from . import _checks
 from .errors import InvalidInputError
 
-__all__ = ["UNITS_TO_MM", "Settings", "Weights"]
+__all__ = [
+    "COG_MODES",
+    "OVERLAP_MODES",
+    "SMOOTHNESS_MODES",
+    "UNITS_TO_MM",
+    "VIEW_AXES",
+    "VIEW_NAMES",
+    "Settings",
+    "Weights",
+    "check_units",
+    "describe",
+]
 
 #: Millimetres per unit of each length unit a part file may declare (``--units``).
 UNITS_TO_MM: dict[str, float] = {"mm": 1.0, "m": 1000.0, "in": 25.4}
 
-VIEW_MODES = ("principal", "world")
+#: The six projections (paper 3.1): the ray direction's sign and axis, top view first.
+VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")
+VIEW_AXES = ("principal", "world")
 COG_MODES = ("mass", "projection")
 SMOOTHNESS_MODES = ("plane", "paper")
+OVERLAP_MODES = ("contact", "paper")
 
 
 def check_units(units: str) -> str:
@@ -28,32 +42,6 @@ def check_units(units: str) -> str:
             f"unknown units {units!r} (expected one of {', '.join(UNITS_TO_MM)})"
         )
     return units
-
-
-def _positive(name: str, value: float) -> float:
-    return _number(name, value, low=0, low_open=True)
-
-
-def _number(
-    name: str, value: float, *, low: float, low_open: bool, high: float = math.inf
-) -> float:
-    """*value* as a float if it is a finite number in the range, else a one-line error."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise InvalidInputError(f"`{name}` must be a number, got {value!r}")
-    number = float(value)
-    above = number > low if low_open else number >= low
-    if not (math.isfinite(number) and above and number <= high):
-        bound = f"> {low:g}" if low_open else f">= {low:g}"
-        if math.isfinite(high):
-            bound += f" and <= {high:g}"
-        raise InvalidInputError(f"`{name}` must be finite and {bound}, got {value!r}")
-    return number
-
-
-def _choice(name: str, value: str, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise InvalidInputError(f"`{name}` must be one of {', '.join(choices)}; got {value!r}")
-    return value
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,12 +65,8 @@ class Weights:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise InvalidInputError(f"weight `{f.name}` must be a number, got {value!r}")
-            if not math.isfinite(value) or value < 0:
-                raise InvalidInputError(f"weight `{f.name}` must be finite and >= 0, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
+            value = _checks.number(f"weights.{f.name}", getattr(self, f.name), low=0.0)
+            object.__setattr__(self, f.name, value)
         if self.total == 0:
             raise InvalidInputError("weights must not all be 0")
 
@@ -150,14 +134,17 @@ class Settings:
         0 keeps the paper's pick, the best pixel (the middle of exact ties).
     weights : Weights
         Weights of the combined heatmap (paper eq. 4).
-    views : {"principal", "world"}
+    view_axes : {"principal", "world"}
         View axes: the part's own principal frame (default), or the file's axes.
     min_view_fraction : float
         A view with fewer valid pixels than this fraction of the largest view's is
         discarded (paper 3.1: 60 %).
-    cog : {"mass", "projection"}
+    cog_mode : {"mass", "projection"}
         Centre of gravity: the part's 3-D centre of mass, or the paper's pixel centroid.
-    smoothness : {"plane", "paper"}
+    overlap_mode : {"contact", "paper"}
+        H_o counts the material under the footprint within the gripper's compliance of the
+        contact height (default), or, as the paper does, at any height.
+    smoothness_mode : {"plane", "paper"}
         RMS residual of a least-squares plane under the footprint, or the paper's mean
         height difference to the anchor pixel.
     max_grasps : int or None
@@ -180,10 +167,11 @@ class Settings:
     grid_mm: tuple[float, float] = (10.0, 10.0)
     pick_tolerance: float = 0.0025
     weights: Weights = field(default_factory=Weights)
-    views: str = "principal"
+    view_axes: str = "principal"
     min_view_fraction: float = 0.6
-    cog: str = "mass"
-    smoothness: str = "plane"
+    cog_mode: str = "mass"
+    overlap_mode: str = "contact"
+    smoothness_mode: str = "plane"
     max_grasps: int | None = None
     angle_step_deg: float | None = None
     density_g_cm3: float = 7.85
@@ -195,22 +183,50 @@ class Settings:
         for name, (low, low_open, high) in _RANGES.items():
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
-                number = _number(name, value, low=low, low_open=low_open, high=high)
+                number = _checks.number(name, value, low=low, low_open=low_open, high=high)
                 object.__setattr__(self, name, number)
         grid = tuple(self.grid_mm) if isinstance(self.grid_mm, tuple | list) else ()
         if len(grid) != 2:
             raise InvalidInputError(f"`grid_mm` must be two sizes (g_w, g_h), got {self.grid_mm!r}")
-        object.__setattr__(self, "grid_mm", tuple(_positive("grid_mm", g) for g in grid))
+        object.__setattr__(self, "grid_mm", tuple(_checks.positive("grid_mm", g) for g in grid))
         if not isinstance(self.weights, Weights):
             raise InvalidInputError(f"`weights` must be a Weights, got {self.weights!r}")
-        _choice("views", self.views, VIEW_MODES)
-        _choice("cog", self.cog, COG_MODES)
-        _choice("smoothness", self.smoothness, SMOOTHNESS_MODES)
-        if self.max_grasps is not None and (
-            isinstance(self.max_grasps, bool)
-            or not isinstance(self.max_grasps, int)
-            or self.max_grasps < 1
-        ):
-            raise InvalidInputError(
-                f"`max_grasps` must be a positive integer, got {self.max_grasps!r}"
-            )
+        _checks.choice("view_axes", self.view_axes, VIEW_AXES)
+        _checks.choice("cog_mode", self.cog_mode, COG_MODES)
+        _checks.choice("smoothness_mode", self.smoothness_mode, SMOOTHNESS_MODES)
+        _checks.choice("overlap_mode", self.overlap_mode, OVERLAP_MODES)
+        if self.max_grasps is not None:
+            if isinstance(self.max_grasps, float):  # 2.0 is no count of grasps
+                raise InvalidInputError(
+                    f"`max_grasps` must be an integer >= 1, got {self.max_grasps!r}"
+                )
+            _checks.integer("max_grasps", self.max_grasps, low=1)
+
+
+def describe(settings: Settings) -> dict:
+    """The settings of a run as the JSON document and the recording both state them.
+
+    Lengths in mm (``length_unit``); the keys are the JSON's (docs/formats.md), which
+    predate the Python names: ``views`` is :attr:`Settings.view_axes`, ``cog``
+    :attr:`Settings.cog_mode`, ``overlap`` :attr:`Settings.overlap_mode`, ``smoothness``
+    :attr:`Settings.smoothness_mode`,
+    ``pixel_size`` :attr:`Settings.pixel_size_mm` and ``grid`` :attr:`Settings.grid_mm`.
+    """
+    return {
+        "length_unit": "mm",
+        "pixel_size": settings.pixel_size_mm,
+        "grid": list(settings.grid_mm),
+        "pick_tolerance": settings.pick_tolerance,
+        "weights": settings.weights.as_dict(),
+        "views": settings.view_axes,
+        "min_view_fraction": settings.min_view_fraction,
+        "cog": settings.cog_mode,
+        "overlap": settings.overlap_mode,
+        "smoothness": settings.smoothness_mode,
+        "max_grasps": settings.max_grasps,
+        "angle_step_deg": settings.angle_step_deg,
+        "density_g_cm3": settings.density_g_cm3,
+        "mass_kg": settings.mass_kg,
+        "accel_m_s2": settings.accel_m_s2,
+        "min_safety": settings.min_safety,
+    }

@@ -7,10 +7,10 @@ import os
 import numpy as np
 import pytest
 
-from o3dgrasp import shapes
 from o3dgrasp._open3d import import_open3d
 from o3dgrasp.gripper import Gripper, Pad
 from o3dgrasp.part import make_part
+from o3dgrasp.testing import shapes
 
 # Our runs never talk to Rerun's usage-data service (the SDK's viewer/CLI honour CI).
 os.environ.setdefault("CI", "1")

@@ -5,9 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from o3dgrasp import Settings, Weights, fitting, generate_grasps, lab, shapes
+from o3dgrasp import Settings, Weights, generate_grasps, lab
 from o3dgrasp.errors import InvalidInputError
+from o3dgrasp.lab import fitting
 from o3dgrasp.part import make_part
+from o3dgrasp.results import TERMS
+from o3dgrasp.testing import shapes
 
 from .conftest import circle_gripper
 
@@ -43,8 +46,8 @@ def measured_parts():
 
 def _pressure_map(result, weights: Weights, *, offset=100.0, scale=200.0):
     """A synthetic pressure map: a known linear function of H_c with *weights*, on the +z grid."""
-    maps = next(m for m in result.grippers[0].heatmaps if m.view == "+z")
-    return offset + scale * sum(getattr(weights, k) * maps.normalised[k] for k in fitting.KEYS)
+    maps = result.grippers[0].heatmaps_of("+z")
+    return offset + scale * sum(getattr(weights, k) * maps.normalised[k] for k in TERMS)
 
 
 def _sets(measured_parts, weights: Weights, *, noise: float, seed: int = 5):
@@ -54,16 +57,33 @@ def _sets(measured_parts, weights: Weights, *, noise: float, seed: int = 5):
         pressure_map = _pressure_map(result, weights)
         pressure = lab.bilinear(pressure_map, grid.pixel_xy_mm, pixel_size_mm=view.pixel_size_mm)
         pressure = pressure + rng.normal(0.0, noise, len(pressure))
-        maps = next(m for m in result.grippers[0].heatmaps if m.view == "+z")
+        maps = result.grippers[0].heatmaps_of("+z")
         features = np.stack(
-            [
-                lab.bilinear(maps.normalised[c], grid.pixel_xy_mm, pixel_size_mm=1.0)
-                for c in fitting.KEYS
-            ],
+            [lab.bilinear(maps.normalised[c], grid.pixel_xy_mm, pixel_size_mm=1.0) for c in TERMS],
             axis=1,
         )
         sets.append(fitting.FitSet(f"part{k}", features, pressure))
     return sets
+
+
+def test_fit_set_samples_the_normalised_maps_in_the_order_of_the_terms(measured_parts, tmp_path):
+    result, _, grid = measured_parts[1]
+    lines = lab.grid_csv(grid).splitlines()
+    lines[0] += ",p1"
+    lines[1:] = [f"{row},{100 + k}" for k, row in enumerate(lines[1:])]
+    f = tmp_path / "m.csv"
+    f.write_text("\n".join(lines) + "\n")
+    s = fitting.fit_set(result, lab.read_measurements(f))
+    maps = result.grippers[0].heatmaps_of("+z")
+    expected = np.stack(
+        [lab.bilinear(maps.normalised[t], grid.pixel_xy_mm, pixel_size_mm=1.0) for t in TERMS],
+        axis=1,
+    )
+    assert s.name == "part1/pad16" and TERMS == ("og", "ow", "cog", "s")
+    np.testing.assert_allclose(s.features, expected, atol=1e-4)  # the CSV rounds to 0.1 µm
+    np.testing.assert_allclose(s.pressure, 100 + np.arange(len(grid)))
+    with pytest.raises(InvalidInputError, match=r"view \+x was discarded"):
+        fitting.fit_set(result, lab.read_measurements(f), view="+x")
 
 
 def test_fit_recovers_the_weights_that_made_the_pressure(measured_parts):

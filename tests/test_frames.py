@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from o3dgrasp import shapes
 from o3dgrasp.frames import principal_frame
 from o3dgrasp.part import make_part
+from o3dgrasp.testing import shapes
 
 
 def _frame(v, t):

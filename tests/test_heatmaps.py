@@ -491,7 +491,7 @@ def test_collision_rejects_negative_compliance():
 
 
 # --------------------------------------------------------------------------------------------
-# smoothness_score and normalise
+# smoothness_score and the eq. 4 normalisation
 # --------------------------------------------------------------------------------------------
 
 
@@ -510,32 +510,21 @@ def test_smoothness_score_rejects_bad_compliance(compliance):
 
 
 def test_normalise_values():
+    from o3dgrasp.fusion import normalise
+
     heat = np.array([[1.0, 4.0, np.nan], [2.0, 8.0, -1.0]])
-    where = np.array([[True, True, True], [True, False, True]])
-    got = hm.normalise(heat, where)
-    # max over where is 4 (the 8 lies outside where and so ends up above 1).
+    got = normalise(heat, 4.0)
+    # NaN (no roughness under an empty footprint) counts as 0; values above the peak stay > 1.
     np.testing.assert_allclose(got, [[0.25, 1.0, 0.0], [0.5, 2.0, -0.25]], atol=1e-15)
     assert got.dtype == np.float64
 
 
-@pytest.mark.parametrize(
-    ("heat", "where"),
-    [
-        (np.array([[1.0, 2.0]]), np.array([[False, False]])),  # empty where
-        (np.zeros((2, 3)), np.ones((2, 3), bool)),  # all zero
-        (np.array([[-1.0, -2.0]]), np.array([[True, True]])),  # max < 0
-        (np.array([[np.nan, 3.0]]), np.array([[True, False]])),  # only NaN under where
-    ],
-)
-def test_normalise_degenerate_gives_zeros(heat, where):
-    got = hm.normalise(heat, where)
-    assert got.shape == heat.shape
-    assert np.all(got == 0.0)
+@pytest.mark.parametrize("peak", [0.0, -1.0, np.nan])
+def test_normalise_without_a_positive_peak_gives_zeros(peak):
+    from o3dgrasp.fusion import normalise
 
-
-def test_normalise_rejects_shape_mismatch():
-    with pytest.raises(ValueError):
-        hm.normalise(np.zeros((2, 3)), np.ones((3, 2), bool))
+    got = normalise(np.array([[1.0, 2.0]]), peak)
+    assert got.shape == (1, 2) and np.all(got == 0.0)
 
 
 # --------------------------------------------------------------------------------------------

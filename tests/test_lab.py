@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from o3dgrasp import Settings, generate_grasps, lab, shapes
+from o3dgrasp import Settings, generate_grasps, lab
 from o3dgrasp.errors import InvalidInputError, SourceError
 from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part
+from o3dgrasp.testing import shapes
 
 from .conftest import circle_gripper
 
@@ -288,8 +289,10 @@ def test_a_discarded_or_unknown_view_is_an_error(plate_result, tmp_path):
         lab.evaluate(plate_result, m, view="+x")
     with pytest.raises(InvalidInputError, match="unknown view"):
         lab.evaluate(plate_result, m, view="top")
-    with pytest.raises(InvalidInputError, match="unknown heatmap"):
+    with pytest.raises(InvalidInputError, match="`heatmap` must be one of H_o, H_og"):
         lab.evaluate(plate_result, m, heatmap="pressure")
+    with pytest.raises(InvalidInputError, match="no gripper named 'big'"):
+        lab.evaluate(plate_result, m, gripper="big")
 
 
 # --------------------------------------------------------------------------------------------
@@ -350,11 +353,11 @@ def test_table_formats_and_average_row():
         {"part": "W1", "gripper": "small", "n": 10, "pearson_r": 0.53, "p_value": 0.01,
          "spearman_rho": 0.5, "max_pressure": 244.0, "max_overlap": 312.99,
          "max_overlap_measured": 300.0, "mean_spread": 4.0, "repeats": 5, "view": "+z",
-         "heatmap": "overlap", "measurements": "w1.csv"},
+         "heatmap": "H_o", "measurements": "w1.csv"},
         {"part": "W2", "gripper": "small", "n": 12, "pearson_r": 0.76, "p_value": 0.001,
          "spearman_rho": float("nan"), "max_pressure": 214.0, "max_overlap": 452.83,
          "max_overlap_measured": 450.0, "mean_spread": 6.0, "repeats": 5, "view": "+z",
-         "heatmap": "overlap", "measurements": "w2.csv"},
+         "heatmap": "H_o", "measurements": "w2.csv"},
     ]  # fmt: skip
     average = lab.average_row(rows)
     assert average["pearson_r"] == pytest.approx(0.645) and average["n"] == 22
@@ -377,5 +380,5 @@ def test_table_formats_and_average_row():
     assert doc["rows"][1]["spearman_rho"] is None and doc["average"]["pearson_r"] == 0.645
     text = lab.format_table(rows, "text")
     assert "average" in text and "0.645" in text
-    with pytest.raises(InvalidInputError, match="unknown table format"):
+    with pytest.raises(InvalidInputError, match="`fmt` must be one of text, md, csv, json"):
         lab.format_table(rows, "xlsx")

@@ -10,9 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from o3dgrasp import Weights, lab, shapes
+from o3dgrasp import Weights, lab
+from o3dgrasp.cli import _lab as lab_cli
 from o3dgrasp.cli import evaluate as evaluate_cli
 from o3dgrasp.cli import main
+from o3dgrasp.errors import InvalidInputError
+from o3dgrasp.testing import shapes
 
 from .conftest import write_mesh
 
@@ -93,6 +96,74 @@ def test_evaluate_several_sets_gives_the_whole_table(tmp_path, capsys):
     assert _listing(tmp_path) == ["table.md"]
 
 
+def test_sets_given_with_set_options_and_colon_forms_together(tmp_path, capsys):
+    csv = tmp_path / "m.csv"
+    csv.write_bytes(Path(SAMPLE).read_bytes())
+    md = tmp_path / "table.md"
+    argv = ["-q", "evaluate", f"{HEX}:{SMALL}:{csv}", "--set", HEX, CUPS, str(csv)]
+    assert main([*argv, "--out", str(md), "--no-plots"]) == 0
+    rows = md.read_text().splitlines()
+    assert rows[2].startswith("| hex_plate | pad_small | 53 |")
+    assert rows[3].startswith("| hex_plate | cups_4 | 53 |") and rows[4].startswith("| average |")
+    # --set alone, with a path holding ':' that the colon form could not take.
+    odd = tmp_path / "rig:run 1.csv"
+    odd.write_bytes(csv.read_bytes())
+    argv = ["-q", "evaluate", "--set", HEX, SMALL, str(odd), "--out", str(md), "--no-plots"]
+    assert main(argv) == 0
+    assert md.read_text().splitlines()[2].startswith("| hex_plate | pad_small | 53 |")
+
+
+@pytest.mark.parametrize(
+    ("text", "triple"),
+    [
+        ("a.stl:g.toml:m.csv", ("a.stl", "g.toml", "m.csv")),
+        ("/p/a.stl:/g/g.toml:/m/m.csv", ("/p/a.stl", "/g/g.toml", "/m/m.csv")),
+        (r"C:\parts\a.stl:C:\g.toml:m.csv", (r"C:\parts\a.stl", r"C:\g.toml", "m.csv")),
+        (r"a.stl:g.toml:D:\rig\m.csv", ("a.stl", "g.toml", r"D:\rig\m.csv")),
+        ("c:/parts/a.stl:d:/g.toml:e:/m.csv", ("c:/parts/a.stl", "d:/g.toml", "e:/m.csv")),
+    ],
+)
+def test_colon_form_takes_windows_drive_letters(text, triple):
+    assert lab_cli.split_colon_set(text, "evaluate") == triple
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        r"C:\parts\a.stl:g.toml",  # two paths, the first with a drive: not three fields
+        "C:/g.toml:m.csv",  # a part called C, or a drive? refused rather than guessed
+        "a.stl:g.toml:run:1.csv",  # a ':' inside a file name
+        "a.stl::m.csv",
+    ],
+)
+def test_ambiguous_colon_forms_are_refused_with_a_pointer_to_set(text):
+    with pytest.raises(InvalidInputError, match="is not PART:GRIPPER:CSV") as info:
+        lab_cli.split_colon_set(text, "evaluate")
+    assert "--set PART GRIPPER CSV" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_drive_letter_colon_form_reaches_the_files(tmp_path, capsys, monkeypatch):
+    """The drive-letter form end to end: on POSIX a folder named "C:" plays the drive."""
+    drive = tmp_path / "C:"
+    drive.mkdir()
+    (drive / "m.csv").write_bytes(Path(SAMPLE).read_bytes())
+    monkeypatch.chdir(tmp_path)
+    argv = ["-q", "evaluate", f"{HEX}:{SMALL}:C:/m.csv", "--out", "t.json", "--no-plots"]
+    assert main(argv) == 0
+    row = json.loads((tmp_path / "t.json").read_text())["rows"][0]
+    assert row["n"] == 53 and row["measurements"] == "C:/m.csv"
+
+
+def test_an_output_that_is_an_input_is_refused_before_any_work(tmp_path, capsys):
+    csv = tmp_path / "m.csv"
+    csv.write_bytes(Path(SAMPLE).read_bytes())
+    argv = ["evaluate", "--set", HEX, SMALL, str(csv), "--out", str(csv)]
+    err = _lab_error(capsys, argv, tmp_path)
+    assert "would overwrite the input" in err and csv.read_bytes() == Path(SAMPLE).read_bytes()
+    argv = ["fit-weights", "--set", HEX, SMALL, str(csv), "--plot", str(csv)]
+    assert "would overwrite the input" in _lab_error(capsys, argv, tmp_path)
+
+
 def test_scatter_plots_are_named_after_the_measurement_files():
     sets = [("a.stl", "g/small.toml", "m/a.csv"), ("b.stl", "g/small.toml", "m/b.csv")]
     assert evaluate_cli._plot_paths(sets, None) == [
@@ -109,12 +180,17 @@ def test_scatter_plots_are_named_after_the_measurement_files():
 
 def test_evaluate_csv_table_and_combined_heatmap(tmp_path, capsys):
     out = tmp_path / "t.csv"
-    argv = ["-q", "evaluate", HEX, "-g", SMALL, "-m", SAMPLE, "--heatmap", "combined"]
+    argv = ["-q", "evaluate", HEX, "-g", SMALL, "-m", SAMPLE, "--heatmap", "H_c"]
     assert main([*argv, "--out", str(out), "--no-plots"]) == 0
     header, row, average = out.read_text().splitlines()
     assert header.startswith("part,gripper,n,pearson_r,p_value,spearman_rho,max_pressure")
-    assert row.split(",")[-2] == "combined" and average.startswith("average,,53,")
+    assert row.split(",")[-2] == "H_c" and average.startswith("average,,53,")
     assert _listing(tmp_path) == ["t.csv"]
+    # The name --heatmap took before still works, and means the same heatmap.
+    again = tmp_path / "again.csv"
+    argv[-1] = "combined"
+    assert main([*argv, "--out", str(again), "--no-plots"]) == 0
+    assert again.read_text() == out.read_text()
 
 
 def _lab_error(capsys, argv, folder):
@@ -151,10 +227,12 @@ def test_evaluate_bad_measurements_are_one_line_exit_2_and_no_output(tmp_path, c
         (["evaluate", HEX, "-g", SMALL], "give both --gripper and --measurements"),
         (["evaluate", HEX, HEX, "-g", SMALL, "-m", SAMPLE], "give one PART"),
         (["evaluate", f"{HEX}:{SMALL}"], "is not PART:GRIPPER:CSV"),
+        (["evaluate"], "give a PART with --gripper and --measurements, or measurement sets"),
+        (["evaluate", "--set", HEX, SMALL, ""], "--set needs three non-empty paths"),
         (["evaluate", HEX, "-g", SMALL, "-m", SAMPLE, "--out", "t.xlsx"], ".md, .csv or .json"),
         (["evaluate", HEX, "-g", SMALL, "-m", SAMPLE, "--view", "+x"], "view +x was discarded"),
         (["evaluate", HEX, "-g", SMALL, "-m", "nope.csv"], "nope.csv: no such measurement file"),
-        (["grid", HEX, "-g", SMALL, "--spacing", "0", "--out", "p.csv"], "--spacing must be > 0"),
+        (["grid", HEX, "-g", SMALL, "--spacing", "0", "--out", "p.csv"], "`--spacing` must be"),
         (["grid", HEX, "-g", SMALL, "--spacing", "500", "--out", "p.csv"], "no grid point"),
         (["grid", HEX, "-g", SMALL, "--out", "p.png"], "would overwrite the CSV"),
         (["fit-weights", f"{HEX}:{SMALL}:{SAMPLE}", "--max-weight", "-1"], "--max-weight"),
@@ -184,9 +262,9 @@ def test_fit_weights_end_to_end(tmp_path, capsys):
     grid = lab.grid_points(
         view, spacing_mm=15.0, extent_mm=lab.part_extent_mm(view, part.vertices_mm)
     )
-    maps = next(m for m in result.grippers[0].heatmaps if m.view == "+z")
+    maps = result.grippers[0].heatmaps_of("+z")
     rng = np.random.default_rng(11)
-    pressure = 400 * lab.bilinear(maps.overlap_gripper, grid.pixel_xy_mm, pixel_size_mm=1.0)
+    pressure = 400 * lab.bilinear(maps.H_og, grid.pixel_xy_mm, pixel_size_mm=1.0)
     pressure += rng.normal(0, 20, len(pressure))
     lines = lab.grid_csv(grid).splitlines()
     lines[0] += ",p1"
@@ -195,7 +273,7 @@ def test_fit_weights_end_to_end(tmp_path, capsys):
     csv.write_text("\n".join(lines) + "\n")
 
     out = tmp_path / "fit.json"
-    sets = [f"{HEX}:{SMALL}:{SAMPLE}", f"{SLOTS}:{SMALL}:{csv}"]
+    sets = [f"{HEX}:{SMALL}:{SAMPLE}", "--set", SLOTS, SMALL, str(csv)]
     assert main(["fit-weights", *sets, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "leave-one-part-out mean r" in printed and "use: --weights og=1.8,ow=0.01" in printed
@@ -222,15 +300,18 @@ def test_grasp_report_writes_every_view_of_the_selected_gripper(tmp_path, capsys
     assert "wrote 4 PNGs to" in capsys.readouterr().out
     kept = [view["name"] for view in json.loads(out.read_text())["views"] if view["kept"]]
     assert kept == ["+z", "-z"]
+    # Views spelled as projection.view_slug spells them (as in a recording's entity paths).
     assert _listing(report) == [
-        "grasps_minus_z.png",
-        "grasps_plus_z.png",
-        "heatmaps_minus_z.png",
-        "heatmaps_plus_z.png",
+        "grasps_z_neg.png",
+        "grasps_z_pos.png",
+        "heatmaps_z_neg.png",
+        "heatmaps_z_pos.png",
     ]
     for name in _listing(report):
         width, height = _png_size(report / name)
         assert width >= 900 and height >= 400
+    # Written beside its target and renamed into place: nothing is left over.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.json", "report", "small_plate.stl"]
 
 
 def test_grasp_report_into_a_file_fails_before_any_work(tmp_path, capsys):

@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from o3dgrasp import InvalidInputError, Settings, generate_grasps, shapes
-from o3dgrasp.grasps import pad_overlaps_at
+from o3dgrasp import InvalidInputError, Settings, generate_grasps
+from o3dgrasp.contact import pad_overlaps_at
 from o3dgrasp.gripper import Gripper, Pad, gripper_from_dict
 from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part
+from o3dgrasp.testing import shapes
 
 MAGNET = Gripper(
     "magnet",
@@ -45,12 +46,12 @@ def test_magnet_lies_along_a_narrow_strip():
     view = next(v for v in result.views if v.name == best.view)
     r, c = np.array([best.pixel[0]]), np.array([best.pixel[1]])
     across = MAGNET.pad_footprints(1.0, best.angle_deg + 90.0)
-    assert pad_overlaps_at(view.mask, across, r, c)[0, 0] / across.sum() < 0.7
+    assert pad_overlaps_at(view.mask, across, rows=r, cols=c)[0, 0] / across.sum() < 0.7
 
 
 def test_rotating_the_part_rotates_the_best_angle():
     v, t = shapes.narrow_strip(size_xy=(300, 25))
-    settings = Settings(angle_step_deg=15.0, views="world", max_grasps=1)
+    settings = Settings(angle_step_deg=15.0, view_axes="world", max_grasps=1)
     base = generate_grasps(make_part(v, t), MAGNET, settings).selected.grasps[0]
     turned = make_part(shapes.transform_vertices(v, _rotation_z(37.0)), t)
     grasp = generate_grasps(turned, MAGNET, settings).selected.grasps[0]
@@ -161,18 +162,35 @@ def test_grasps_that_do_not_hold_are_flagged_and_ranked_last(holed_plate):
     holds = [g.holds for g in grasps]
     assert any(holds) and not all(holds)
     assert holds == sorted(holds, reverse=True)
-    assert all((g.safety_factor >= 2.1) == g.holds for g in grasps)
+    assert all(
+        (g.safety_factor >= 2.1 and g.peel_safety >= 2.1 and any(g.sealed)) == g.holds
+        for g in grasps
+    )
     assert min(g.overlap_gripper for g in grasps if g.holds) > 0.99  # 18.85 N x 0.99 / 8.83 N
 
 
-def test_open_mesh_needs_a_mass():
+def test_open_mesh_without_a_mass_still_grasps_and_judges_no_safety(caplog):
     v, t = shapes.box((50, 50, 2), center=(25, 25, 1))
     top = v[t][:, :, 2].min(axis=1) == 2.0
-    open_part = make_part(v, t[~top])
+    open_part = make_part(v, t[~top], path="open.stl")
     pad = Gripper("pad", "vacuum", 1.0, (Pad("circle", 0, 0, diameter_mm=20.0),))
-    with pytest.raises(InvalidInputError, match="not closed.*--mass"):
-        generate_grasps(open_part, pad)
-    assert generate_grasps(open_part, pad, Settings(mass_kg=0.04)).part_mass_kg == 0.04
+    with caplog.at_level("WARNING", logger="o3dgrasp"):
+        result = generate_grasps(open_part, pad)
+    assert "open.stl: the mesh is not closed, so the part's mass is unknown" in caplog.text
+    assert "--mass KG" in caplog.text
+    assert result.part_mass_kg is None and result.part_weight_n is None
+    grasps = result.selected.grasps
+    assert grasps and all(g.safety_factor is None and g.peel_safety is None for g in grasps)
+    # A cup that seals cannot be judged; one that does not seal never holds.
+    assert all(g.holds is (None if any(g.sealed) else False) for g in grasps)
+    assert all(g.holding_force_n > 0 for g in grasps if g.holds is None)
+    # Ranked by score alone, those known not to hold last.
+    unknown = [g.score for g in grasps if g.holds is None]
+    assert unknown == sorted(unknown, reverse=True)
+    assert [g.holds for g in grasps] == sorted((g.holds for g in grasps), key=lambda h: h is False)
+    with_mass = generate_grasps(open_part, pad, Settings(mass_kg=0.04))
+    assert with_mass.part_mass_kg == 0.04
+    assert all(g.holds is not None for g in with_mass.selected.grasps)
 
 
 def test_switchable_maps_agree_with_a_direct_gather(rng):
@@ -191,9 +209,9 @@ def test_switchable_maps_agree_with_a_direct_gather(rng):
         if not here.any():
             continue
         pads = cups.pad_footprints(1.0, angle)
-        counts = pad_overlaps_at(view.mask, pads, rows[here], cols[here])
+        counts = pad_overlaps_at(view.mask, pads, rows=rows[here], cols=cols[here])
         on = counts >= 0.9 * pads.sum(axis=(1, 2))
-        np.testing.assert_array_equal(m.overlap[rows[here], cols[here]], (counts * on).sum(axis=1))
+        np.testing.assert_array_equal(m.H_o[rows[here], cols[here]], (counts * on).sum(axis=1))
 
 
 @pytest.mark.parametrize(
@@ -207,8 +225,9 @@ def test_switchable_maps_agree_with_a_direct_gather(rng):
         ),
         ({"pad_min_overlap": 1.5}, "`pad_min_overlap` must be in (0, 1]"),
         ({"switchable": "yes"}, "`switchable` must be true or false"),
-        ({"angle_step": 0}, "`angle_step` must be > 0"),
-        ({"vacuum_kpa": -60}, "`vacuum_kpa` must be > 0"),
+        ({"angle_step": 0}, "`angle_step` must be finite and > 0"),
+        ({"vacuum_kpa": -60}, "`vacuum_kpa` must be finite and > 0"),
+        ({"vacuum_kpa": 500}, "`vacuum_kpa` must be finite and > 0 and <= 101.325"),
     ],
 )
 def test_bad_holding_keys(extra, words):
@@ -252,10 +271,24 @@ def test_material_far_below_the_contact_point_is_no_contact():
     # 4 mm wide ribs stand 6 mm above the plate: a 50 mm pad on a rib top covers the plate
     # in projection (H_og ~ 1), but only the rib within its 5 mm compliance touches it.
     part = make_part(*shapes.ribbed_plate(size_xy=(200, 150), rib_height_mm=6, rib_width_mm=4))
-    pad = Gripper("pad", "vacuum", 5.0, (Pad("circle", 0, 0, diameter_mm=50.0),))
+    # A foam pad that seals however little of it is covered, without derating: its force
+    # is then the vacuum times the contact area alone.
+    pad = Gripper(
+        "pad",
+        "vacuum",
+        5.0,
+        (Pad("circle", 0, 0, diameter_mm=50.0),),
+        seal="foam",
+        max_open_fraction=0.99,
+        open_derating=0.0,
+    )
+    paper = generate_grasps(part, pad, Settings(overlap_mode="paper")).selected.grasps
+    on_ribs = [g for g in paper if abs(g.position_mm[2] - 8.0) < 1e-3]
+    assert on_ribs and max(g.overlap_gripper for g in on_ribs) > 0.9  # the paper's H_og
     grasps = generate_grasps(part, pad).selected.grasps
     on_ribs = [g for g in grasps if abs(g.position_mm[2] - 8.0) < 1e-3]
-    assert on_ribs and max(g.overlap_gripper for g in on_ribs) > 0.9
+    # contact-true H_og (the default) is the pad's contact fraction
+    assert on_ribs and all(g.overlap_gripper == pytest.approx(g.pad_overlaps[0]) for g in on_ribs)
     rib_share = 4 * 50 / (math.pi * 25**2)  # at most a 4 x 50 mm strip of the disc
     assert all(g.pad_overlaps[0] <= rib_share + 0.03 for g in on_ribs)
     # The holding force uses that contact area, not the projected overlap.

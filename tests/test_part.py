@@ -7,8 +7,9 @@ import logging
 import numpy as np
 import pytest
 
-from o3dgrasp import InvalidInputError, SourceError, load_part, shapes
+from o3dgrasp import InvalidInputError, SourceError, load_part
 from o3dgrasp.part import make_part, mesh_properties
+from o3dgrasp.testing import shapes
 
 from .conftest import write_mesh
 
@@ -53,7 +54,7 @@ def test_formats_round_trip(tmp_path, suffix):
     np.testing.assert_allclose(lo, [0, 0, 0], atol=1e-4)
     np.testing.assert_allclose(hi, [300, 200, 2], atol=1e-4)
     assert part.closed, "duplicate STL corners must be merged"
-    assert part.volume_mm3 == pytest.approx(shapes.signed_volume(v, t), rel=1e-5)
+    assert part.volume_mm3 == pytest.approx(make_part(v, t).volume_mm3, rel=1e-5)
 
 
 def test_obj_quads_are_triangulated(tmp_path):
@@ -117,7 +118,8 @@ def _bad(tmp_path, name, content: bytes | str):
         ("points.ply", PLY_POINTS, InvalidInputError, "a PLY without faces is read as a point"),
         ("nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", InvalidInputError, "NaN or infinite"),
         ("flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", InvalidInputError, "zero area"),
-        ("part.step", "ISO-10303-21;", SourceError, "unsupported format"),
+        ("part.step", "ISO-10303-21;", SourceError, "truncated"),
+        ("part.igs", "IGES file\n", SourceError, "unsupported format"),
     ],
 )
 def test_bad_meshes_raise_clear_errors_and_print_nothing(
@@ -143,3 +145,38 @@ def test_missing_and_directory(tmp_path):
 def test_unknown_units():
     with pytest.raises(InvalidInputError, match="units"):
         make_part(*shapes.box((1, 1, 1)), units="furlong")
+
+
+def test_zero_area_slivers_keep_a_closed_mesh_closed():
+    """A box whose top edge is split by a collinear vertex: two slivers close the seam.
+
+    The top face's edge from (0, 0, 1) to (2, 0, 1) has a vertex in its middle on the
+    front face's side; the front face's two triangles use it, the top face does not, so a
+    zero-area triangle (the three collinear corners) joins them.  Dropping it first would
+    leave the seam open and call the box open.
+    """
+    v, t = shapes.box((2.0, 2.0, 1.0), center=(1.0, 1.0, 0.5))
+    v = np.asarray(v, float)
+    t = np.asarray(t, np.int64)
+    # Find the front face (y = 0) triangles and the edge (0,0,1)-(2,0,1).
+    a = int(np.flatnonzero((v == [0.0, 0.0, 1.0]).all(1))[0])
+    b = int(np.flatnonzero((v == [2.0, 0.0, 1.0]).all(1))[0])
+    m = len(v)
+    v = np.vstack([v, [[1.0, 0.0, 1.0]]])
+    front = [i for i, tri in enumerate(t) if set(tri) >= {a, b} and (v[tri][:, 1] == 0).all()]
+    assert len(front) == 1  # the front triangle along that edge
+    tri = t[front[0]]
+    c = int(next(x for x in tri if x not in (a, b)))
+    # Replace it by two triangles through the midpoint m, same winding as (a, b, c) ordered.
+    order = list(tri)
+    ia, ib = order.index(a), order.index(b)
+    if (ib - ia) % 3 == 1:  # the triangle runs a -> b
+        new = [[a, m, c], [m, b, c]]
+        sliver = [b, m, a]  # the other side of the edge a->b, reversed: b -> m -> a
+    else:  # it runs b -> a
+        new = [[b, m, c], [m, a, c]]
+        sliver = [a, m, b]
+    t = np.vstack([np.delete(t, front[0], axis=0), new, [sliver]])
+    part = make_part(v, t)
+    assert part.closed
+    assert part.volume_mm3 == pytest.approx(4.0)

@@ -7,9 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from o3dgrasp import Settings, generate_grasps, shapes
-from o3dgrasp.io import result_to_dict
+from o3dgrasp import Settings, generate_grasps
+from o3dgrasp.document import result_to_dict
 from o3dgrasp.part import make_part
+from o3dgrasp.testing import shapes
 
 from .conftest import circle_gripper
 
@@ -136,9 +137,11 @@ def test_same_inputs_give_byte_identical_output(holed_plate):
 
 
 def test_weights_change_the_ranking(holed_plate):
-    cog_only = Settings(weights=shapes_weights(og=0, ow=0, cog=1, s=0), max_grasps=1)
-    best = generate_grasps(holed_plate, circle_gripper(20.0), cog_only).selected.grasps[0]
-    # With only the centre-of-gravity term the best grasp is the pixel nearest the COG.
+    cog_only = Settings(weights=shapes_weights(og=0, ow=0, cog=1, s=0))
+    grasps = generate_grasps(holed_plate, circle_gripper(20.0), cog_only).selected.grasps
+    best = max(grasps, key=lambda g: g.score)
+    # With only the centre-of-gravity term the best-scoring grasp is the pixel nearest the
+    # COG (a rigid cup there, over a hole's edge, does not seal, so it is not ranked first).
     assert np.linalg.norm(best.position_mm[:2] - holed_plate.center_of_gravity_mm[:2]) < 1.0
 
 
@@ -164,7 +167,7 @@ def shapes_weights(**kw):
 
 
 def test_paper_modes_run(holed_plate):
-    settings = Settings(cog="projection", smoothness="paper", max_grasps=5, views="world")
+    settings = Settings(cog_mode="projection", smoothness_mode="paper", max_grasps=5, view_axes="world")
     result = generate_grasps(holed_plate, circle_gripper(20.0), settings)
     assert len(result.selected.grasps) == 5
     assert all(g.smoothness == pytest.approx(1.0) for g in result.selected.grasps)

@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from o3dgrasp import InvalidInputError, Settings, SourceError, generate_grasps, load_part, shapes
+from o3dgrasp import InvalidInputError, Settings, SourceError, generate_grasps, load_part
 from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part, view_frame
-from o3dgrasp.scansim import synthetic_scan, write_cloud
-from o3dgrasp.sources import heightfield as hf
+from o3dgrasp.sources import _levels as lv
 from o3dgrasp.sources.pointcloud import point_spacing_mm, points_to_geometry, read_points
+from o3dgrasp.testing import shapes
+from o3dgrasp.testing.scans import synthetic_scan, write_cloud
 
 from .conftest import circle_gripper
 
@@ -210,7 +211,7 @@ def test_a_step_through_cell_centres_is_placed_as_the_cad_raster_places_it(seed)
     # the scan's cells, about one point each, must do the same from the points around,
     # where the cell's own points alone would be a coin toss.
     v, t = shapes.ribbed_plate(size_xy=(60.0, 40.0), rib_positions_mm=(30.5,))
-    cad = next(x for x in project_part(make_part(v, t), views="world") if x.name == "+z")
+    cad = next(x for x in project_part(make_part(v, t), view_axes="world") if x.name == "+z")
     points, _ = synthetic_scan(v, t, seed=seed)
     scan = next(x for x in project_part(make_scan_part(points)) if x.kept)
 
@@ -229,19 +230,21 @@ def test_a_step_through_cell_centres_is_placed_as_the_cad_raster_places_it(seed)
 def test_place_steps_matches_a_loop(monkeypatch):
     """The vectorised step placement against one cell at a time, on a scan's own cells."""
     seen = {}
-    place = hf._place_steps
+    place = lv._place_steps
 
     def spy(*args):
         seen["args"], seen["out"] = args, place(*args)
         return seen["out"]
 
-    monkeypatch.setattr(hf, "_place_steps", spy)
+    monkeypatch.setattr(lv, "_place_steps", spy)
     v, t = shapes.ribbed_plate(
         size_xy=(40.0, 30.0), rib_width_mm=3.5, rib_positions_mm=(10.3, 27.75)
     )
     points, _ = synthetic_scan(v, t, seed=5)
     points_to_geometry(points)
-    median, labels, a, b, z, grid, step = seen["args"]
+    levels, points, grid = seen["args"]
+    median, labels, step = levels.median, levels.labels, levels.step
+    a, b, z = points.a, points.b, points.z
     expected = median.copy()
     s = grid.cell_mm
     xy = np.stack([a, b], axis=1)
@@ -257,13 +260,13 @@ def test_place_steps_matches_a_loop(monkeypatch):
             continue
         own, near = median[r, c], around[0][1]
         centre = np.array([grid.a0 + (r + 0.5) * s, grid.b0 + (c + 0.5) * s])
-        k = np.argsort(np.linalg.norm(xy - centre, axis=1))[: hf._STEP_NEIGHBOURS]
+        k = np.argsort(np.linalg.norm(xy - centre, axis=1))[: lv._STEP_NEIGHBOURS]
         hi, lo = max(own, near), min(own, near)
         up, low = np.abs(z[k] - hi) < step / 2, np.abs(z[k] - lo) < step / 2
         if up.sum() < 3 or low.sum() < 3:
             continue
         best = None  # (gap, normal, edge) of the first widest direction, in 2 degree steps
-        for degrees in np.arange(0.0, 360.0, hf._STEP_ANGLE_DEG):
+        for degrees in np.arange(0.0, 360.0, lv._STEP_ANGLE_DEG):
             normal = np.array([np.cos(np.radians(degrees)), np.sin(np.radians(degrees))])
             proj = xy[k] @ normal
             gap = proj[up].min() - proj[low].max()
@@ -275,7 +278,7 @@ def test_place_steps_matches_a_loop(monkeypatch):
         upper = ((centre + quarters) @ normal >= edge).sum() >= 2
         if upper != (own >= near):
             expected[r, c] = near
-    np.testing.assert_array_equal(seen["out"][0], expected)
+    np.testing.assert_array_equal(seen["out"].median, expected)
     assert not np.array_equal(expected, median), "no cell was moved: the test saw no step"
 
 
@@ -323,7 +326,7 @@ def test_cell_medians_match_a_loop(rng):
     lin = rng.integers(0, 30, size=400)
     z = rng.normal(size=400)
     count = np.bincount(lin, minlength=36).reshape(6, 6)
-    fast = hf._cell_medians(lin, z, count).reshape(-1)
+    fast = lv._cell_medians(lin, z, count).reshape(-1)
     for cell in range(36):
         values = np.sort(z[lin == cell])
         expected = values[(len(values) - 1) // 2] if len(values) else np.nan
@@ -337,7 +340,7 @@ def test_plane_fit_matches_least_squares_per_cell(rng):
     labels = np.where(rng.random(count.shape) < 0.8, 0, 1)
     labels[4, 5] = -1
     size, ridge = 5, 0.7
-    height, slope_r, slope_c = hf._plane_fit(count, total, labels, size, ridge)
+    height, slope_r, slope_c = lv._plane_fit(count, total, labels, size=size, ridge=ridge)
     for r in range(9):
         for c in range(11):
             if labels[r, c] < 0:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from o3dgrasp import shapes
 from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part
+from o3dgrasp.testing import shapes
 
 
 def _views(v, t, **kwargs):
@@ -16,7 +16,7 @@ def _views(v, t, **kwargs):
 
 @pytest.mark.parametrize("pixel", [1.0, 0.5, 0.25])
 def test_face_area_in_pixels(pixel):
-    views = _views(*shapes.box((15.0, 10.0, 2.0)), pixel_size_mm=pixel, views="world")
+    views = _views(*shapes.box((15.0, 10.0, 2.0)), pixel_size_mm=pixel, view_axes="world")
     assert views["+z"].valid_pixels == round(150 / pixel**2)
     assert views["+z"].shape == (round(10 / pixel), round(15 / pixel))
 
@@ -25,7 +25,7 @@ def test_rectangular_hole_is_pixel_exact_and_heights_are_exact():
     outer = shapes.rectangle((50, 30), (100, 60))
     hole = shapes.rectangle((30.25, 20.75), (17.5, 12.5))
     v, t = shapes.extrude_polygon(outer, [hole], thickness_mm=3.0, z0_mm=-7.0)
-    views = _views(v, t, pixel_size_mm=0.5, views="world")
+    views = _views(v, t, pixel_size_mm=0.5, view_axes="world")
     top = views["+z"]
     assert top.valid_pixels == round((100 * 60 - 17.5 * 12.5) / 0.25)
     # The same count, pixel by pixel, from the pixel centres: row -> y, col -> x.
@@ -50,7 +50,7 @@ def test_rectangular_hole_is_pixel_exact_and_heights_are_exact():
 
 
 def test_view_directions_and_normals_face_the_viewer():
-    views = _views(*shapes.box((20, 20, 20)), views="world")
+    views = _views(*shapes.box((20, 20, 20)), view_axes="world")
     for name, view in views.items():
         axis = np.zeros(3)
         axis["xyz".index(name[1])] = 1 if name[0] == "+" else -1
@@ -63,7 +63,7 @@ def test_view_directions_and_normals_face_the_viewer():
 def test_sixty_percent_view_rule(height, kept):
     # Top 20 x 20 = 400 px; the sides have 20 x height px against the 60 % limit of 240
     # (exactly 240 is kept).
-    views = _views(*shapes.box((20, 20, height)), views="world")
+    views = _views(*shapes.box((20, 20, height)), view_axes="world")
     assert views["+z"].kept and views["-z"].kept
     for side in ("+x", "-x", "+y", "-y"):
         assert views[side].valid_pixels == round(20 * height)
@@ -72,7 +72,7 @@ def test_sixty_percent_view_rule(height, kept):
 
 
 def test_view_rule_threshold_is_configurable():
-    views = _views(*shapes.box((20, 20, 11)), views="world", min_view_fraction=0.5)
+    views = _views(*shapes.box((20, 20, 11)), view_axes="world", min_view_fraction=0.5)
     assert all(v.kept for v in views.values())
 
 
@@ -108,7 +108,7 @@ def test_a_step_takes_a_pixel_whose_quarter_points_see_it(edge):
     quarters = np.arange(30)[:, None] + np.array([0.25, 0.75])
     expected = {j for j in range(30) if ((quarters[j] > edge) & (quarters[j] < edge + 5)).any()}
     for scale in (1.0, 1 + 1e-6, 1 - 1e-6):
-        top = _views(v * scale, t, views="world")["+z"]
+        top = _views(v * scale, t, view_axes="world")["+z"]
         assert all(cols == expected for cols in _rib_columns(top)), (scale, _rib_columns(top)[0])
         # the rib's pixels are at the rib's height, the sheet's at the sheet's
         h = top.height_mm[top.mask]
@@ -122,7 +122,7 @@ def test_slopes_keep_the_pixel_centre_height():
     v, t = shapes.extrude_polygon(outline, [], thickness_mm=1.0)
     v = v.copy()
     v[:, 2] += np.where(v[:, 2] > 0.5, 0.8 * v[:, 0], 0.0)  # top face z = 1 + 0.8 x
-    top = _views(v, t, views="world")["+z"]
+    top = _views(v, t, view_axes="world")["+z"]
     cols = np.indices(top.shape)[1]
     np.testing.assert_allclose(top.height_mm, 1.0 + 0.8 * (cols + 0.5), atol=1e-4)
 
@@ -165,7 +165,7 @@ def test_step_pixels_match_casting_every_quarter_point(seed):
         v, t = _plate_with_blocks(rng)
     v = v + rng.uniform(-0.5, 0.5, size=3)  # anywhere relative to the pixel grid
     part = make_part(v, t)
-    top = next(view for view in project_part(part, views="world") if view.name == "+z")
+    top = next(view for view in project_part(part, view_axes="world") if view.name == "+z")
     o3d = import_open3d()
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(v.astype(np.float32), t.astype(np.uint32))

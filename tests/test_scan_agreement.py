@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from o3dgrasp import Settings, generate_grasps, load_part, shapes
+from o3dgrasp import Settings, generate_grasps, load_part
 from o3dgrasp.part import make_part
-from o3dgrasp.scansim import (
+from o3dgrasp.testing import shapes
+from o3dgrasp.testing.scans import (
     cad_run_like,
     compare_motion,
     compare_runs,
@@ -36,7 +37,7 @@ def runs(request, tmp_path_factory):
     path = write_cloud(tmp_path_factory.mktemp("scan") / "scan.ply", points)
     scan = load_part(path)
     scan_run = generate_grasps(scan, GRIPPERS, SETTINGS)
-    return cad, points, normals, scan_run, cad_run_like(scan_run, cad, GRIPPERS, SETTINGS)
+    return cad, points, normals, scan_run, cad_run_like(scan_run, cad, GRIPPERS, settings=SETTINGS)
 
 
 def test_scan_grasps_heatmaps_and_holes_agree_with_the_cad(runs):

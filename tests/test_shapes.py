@@ -1,4 +1,4 @@
-"""Tests of o3dgrasp.shapes: closed, outward, exact test geometry (and the sample writer)."""
+"""Tests of o3dgrasp.testing.shapes: closed, outward, exact test geometry (and the sample writer)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from o3dgrasp import shapes
+from o3dgrasp.part import is_closed
+from o3dgrasp.testing import shapes
 
 pytest.importorskip("mapbox_earcut")
 
@@ -29,6 +30,13 @@ def _shoelace(points) -> float:
     )
 
 
+def _signed_volume(vertices, triangles) -> float:
+    """Sum of the signed tetrahedra (origin, a, b, c): > 0 for a closed, outward mesh."""
+    v = np.asarray(vertices, dtype=np.float64)
+    a, b, c = (v[np.asarray(triangles)[:, k]] for k in range(3))
+    return float(np.sum(a * np.cross(b, c)) / 6.0)
+
+
 def _ngon_area(diameter, n=64) -> float:
     r = 0.5 * diameter
     return 0.5 * n * r * r * math.sin(2 * math.pi / n)
@@ -41,11 +49,11 @@ def _check_mesh(vertices, triangles, *, volume, bbox_min, bbox_max):
     assert t.min() >= 0 and t.max() < len(v)
     assert len(np.unique(t)) == len(v), "unused vertices"
     assert len(np.unique(v, axis=0)) == len(v), "duplicate vertices"
-    assert shapes.is_closed(t)
+    assert is_closed(t)
     cross = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
     area = 0.5 * np.linalg.norm(cross, axis=1)
     assert area.min() > 1e-6, "degenerate triangle"
-    vol = shapes.signed_volume(v, t)
+    vol = _signed_volume(v, t)
     assert vol > 0
     assert vol == pytest.approx(volume, rel=1e-6)
     np.testing.assert_allclose(v.min(axis=0), bbox_min, atol=1e-9)
@@ -256,7 +264,7 @@ def test_narrow_strip():
 
 def test_revolve_profile_cup():
     profile = [(0, -50), (15, -50), (15, -10), (12.5, -10), (12.5, 0), (0, 0)]
-    v, t = shapes._revolve_profile(profile, segments=64)
+    v, t = shapes.revolve_profile(profile, segments=64)
     volume = _ngon_area(30) * 40 + _ngon_area(25) * 10
     _check_mesh(v, t, volume=volume, bbox_min=[-15, -15, -50], bbox_max=[15, 15, 0])
 
@@ -287,7 +295,7 @@ def test_transform_round_trip_keeps_volume():
     assert not np.allclose(moved, v)
     back = shapes.transform_vertices(moved, np.linalg.inv(m))
     np.testing.assert_allclose(back, v, atol=1e-9)
-    assert shapes.signed_volume(moved, t) == pytest.approx(shapes.signed_volume(v, t), rel=1e-9)
+    assert _signed_volume(moved, t) == pytest.approx(_signed_volume(v, t), rel=1e-9)
     with pytest.raises(ValueError, match="matrix"):
         shapes.transform_vertices(v, np.eye(3))
     with pytest.raises(ValueError, match="vertices"):
@@ -298,15 +306,16 @@ def test_transform_round_trip_keeps_volume():
 
 
 def test_is_closed_rejects_open_and_flipped():
+    # The builders guard their meshes with the core's check (o3dgrasp.part.is_closed).
     v, t = shapes.box((1, 1, 1))
-    assert shapes.is_closed(t)
-    assert not shapes.is_closed(t[:-1])  # a hole
+    assert is_closed(t)
+    assert not is_closed(t[:-1])  # a hole
     flipped = t.copy()
     flipped[0] = flipped[0, ::-1]
-    assert not shapes.is_closed(flipped)  # inconsistent orientation
-    assert not shapes.is_closed(np.vstack([t, t]))  # every edge used twice
-    assert not shapes.is_closed(np.zeros((0, 3), dtype=np.int64))
-    assert shapes.signed_volume(v, t[:, ::-1]) == pytest.approx(-1.0)
+    assert not is_closed(flipped)  # inconsistent orientation
+    assert not is_closed(np.vstack([t, t]))  # every edge used twice
+    assert _signed_volume(v, t) == pytest.approx(1.0)
+    assert _signed_volume(v, t[:, ::-1]) == pytest.approx(-1.0)
 
 
 # --------------------------------------------------------------------------- open3d

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from o3dgrasp import InvalidInputError, SourceError, load_part, shapes
+from o3dgrasp import InvalidInputError, SourceError, load_part
 from o3dgrasp.cli import main
-from o3dgrasp.scansim import synthetic_scan, write_cloud
 from o3dgrasp.sources import BUILTIN_SOURCES, ENTRY_POINT_GROUP, detect_source, installed_sources
+from o3dgrasp.testing import shapes
+from o3dgrasp.testing.scans import synthetic_scan, write_cloud
 
 from .conftest import write_mesh
 
@@ -70,10 +71,10 @@ def test_a_ply_with_faces_is_a_mesh_and_one_without_is_a_cloud(tmp_path):
 
 
 def test_unsupported_missing_and_directory(tmp_path):
-    step = tmp_path / "part.step"
-    step.write_text("ISO-10303-21;")
-    with pytest.raises(SourceError, match=r"part.step: unsupported format '.step'.*mesh: .stl"):
-        load_part(step)
+    iges = tmp_path / "part.igs"
+    iges.write_text("IGES file")
+    with pytest.raises(SourceError, match=r"part.igs: unsupported format '.igs'.*mesh: .stl"):
+        load_part(iges)
     with pytest.raises(SourceError, match="no such file"):
         load_part(tmp_path / "missing.xyz")
     with pytest.raises(SourceError, match="not a regular file"):
@@ -210,7 +211,7 @@ def test_builtins_still_load_when_the_installed_metadata_lacks_them(monkeypatch)
 
     monkeypatch.setattr(importlib.metadata, "entry_points", lambda **kw: [])
     entries = installed_sources()
-    assert [e.name for e in entries] == ["mesh", "pointcloud"]
+    assert [e.name for e in entries] == ["mesh", "pointcloud", "step"]
     assert all(e.builtin and not e.broken for e in entries)
     assert entries[0].distribution == "o3dgrasp (built in)"
 

@@ -7,6 +7,11 @@ scipy.fft use every core (``os.cpu_count()``, printed with the table).
 
     python tools/bench.py                    # print the tables
     python tools/bench.py --write            # also update docs/performance.md
+    python tools/bench.py --step             # only the STEP loading section
+
+The STEP section loads two generated STEP files (tools/make_step_samples.py, cached in
+/tmp): a single part of about 60 kB and a plate with 440 drilled holes (880 cylindrical
+faces), each with ``load_part`` in a fresh process after the imports.
 """
 
 from __future__ import annotations
@@ -29,6 +34,15 @@ PARTS = ROOT / "samples/parts"
 GRIPPERS = ROOT / "samples/grippers"
 DOC = ROOT / "docs/performance.md"
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
+STEP_BEGIN, STEP_END = "<!-- bench-step:begin -->", "<!-- bench-step:end -->"
+PANEL_BEGIN, PANEL_END = "<!-- bench-panel:begin -->", "<!-- bench-panel:end -->"
+PANEL_DIR = Path(tempfile.gettempdir()) / "o3dgrasp-bench"
+#: The big-panel sweep: 1.5 mm sheets with 30 mm holes on a 200 mm pitch, pad_small +
+#: cups_4, whole `o3dgrasp grasp` processes; (width, height, pixel mm).
+PANELS = ((300, 200, 1.0), (600, 400, 1.0), (1200, 800, 1.0), (1500, 1000, 1.0), (1500, 1000, 0.5))
+#: STEP files of the STEP section: name -> (holes per row, rows) of a drilled plate.
+STEP_FILES = {"single part, 9 holes": (3, 3), "plate with 440 holes": (22, 20)}
+STEP_DIR = Path(tempfile.gettempdir()) / "o3dgrasp-bench"
 
 
 @dataclass(frozen=True)
@@ -61,7 +75,7 @@ def make_scan() -> Path:
     import numpy as np
 
     from o3dgrasp import load_part
-    from o3dgrasp.scansim import synthetic_scan, write_cloud
+    from o3dgrasp.testing.scans import synthetic_scan, write_cloud
 
     if not SCAN_FILE.exists():
         part = load_part(PARTS / "plate_holes.stl")
@@ -101,7 +115,8 @@ def worker(config: str, runs: int) -> dict:
     import resource
 
     from o3dgrasp import Settings, generate_grasps, heatmaps, load_gripper, load_part
-    from o3dgrasp.io import result_to_dict, write_json
+    from o3dgrasp._files import write_atomic
+    from o3dgrasp.document import document_bytes
 
     c = CONFIGS[config]
     path, mass = _part_file_and_mass(c.part)
@@ -121,16 +136,20 @@ def worker(config: str, runs: int) -> dict:
         part = load_part(path, pixel_size_mm=pixel)
         t1 = time.perf_counter()
         if c.record:
-            from o3dgrasp.recording import open_recording
+            from o3dgrasp._files import Outputs
+            from o3dgrasp.recording import log_result, open_recording
 
-            with open_recording(rrd) as rec:  # closing writes the file: counted in "recording"
-                result = generate_grasps(part, grippers, settings, recording=rec)
-                t_close = time.perf_counter()
-            result.timings_s["recording"] += time.perf_counter() - t_close
+            with Outputs() as outputs:
+                with open_recording(outputs, outputs.file(rrd, "--rrd")) as rec:
+                    result = generate_grasps(part, grippers, settings)
+                    t_log = time.perf_counter()
+                    log_result(result, rec)
+                outputs.commit()  # closing wrote the file, this renames it: all in "recording"
+            result.timings_s["recording"] = time.perf_counter() - t_log
         else:
             result = generate_grasps(part, grippers, settings)
         t2 = time.perf_counter()
-        write_json(out, result_to_dict(result))
+        write_atomic(out, document_bytes(result))
         t3 = time.perf_counter()
         for name, value in [("load", t1 - t0), *result.timings_s.items(), ("output", t3 - t2)]:
             stages.setdefault(name, []).append(value)
@@ -149,6 +168,84 @@ def worker(config: str, runs: int) -> dict:
         "kernel_transforms": counts.get("_kernel_spectra", 0),
         "inverse_transforms": counts.get("_inverse_crop", 0),
     }
+
+
+def make_step_files() -> dict[str, Path]:
+    """The STEP section's files (generated once, cached in /tmp)."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    import make_step_samples as writer
+
+    files = {}
+    for name, (per_row, rows) in STEP_FILES.items():
+        path = STEP_DIR / f"plate_{per_row}x{rows}_holes.step"
+        if not path.exists():
+            STEP_DIR.mkdir(exist_ok=True)
+            plate = writer.many_holes_plate(per_row, rows)
+            path.write_text(writer.part_step([plate], name=path.stem))
+        files[name] = path
+    return files
+
+
+def step_worker(runs: int) -> dict:
+    """Time the imports, then ``load_part`` of each STEP file (median of *runs*)."""
+    t0 = time.perf_counter()
+    import cascadio  # noqa: F401 - what the step source imports to read the GLB
+    import trimesh  # noqa: F401
+
+    from o3dgrasp._open3d import import_open3d
+    from o3dgrasp.part import load_part
+
+    import_open3d()
+    imports = time.perf_counter() - t0
+    out = {"imports_s": imports, "files": {}}
+    import resource
+
+    def cpu() -> float:
+        me, children = (
+            resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+        )
+        return me.ru_utime + me.ru_stime + children.ru_utime + children.ru_stime
+
+    for name, path in make_step_files().items():
+        text = path.read_bytes()
+        times, cpus = [], []
+        for _ in range(runs):
+            t0, c0 = time.perf_counter(), cpu()
+            part = load_part(path)
+            times.append(time.perf_counter() - t0)
+            cpus.append(cpu() - c0)
+        out["files"][name] = {
+            "bytes": len(text),
+            "cylinders": text.count(b"CYLINDRICAL_SURFACE"),
+            "faces": text.count(b"ADVANCED_FACE"),
+            "triangles": len(part.triangles),
+            "load_s": statistics.median(times),
+            "cpu_s": statistics.median(cpus),
+        }
+    return out
+
+
+def step_table(step: dict, runs: int) -> str:
+    lines = [
+        (
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores; median of {runs} loads, each "
+            "in a process that had imported o3dgrasp, Open3D, cascadio and trimesh "
+            f"({step['imports_s']:.2f} s). A load includes starting the converter's child "
+            "process, Open CASCADE's reading and tessellation (0.02 mm, 0.25 rad), reading the "
+            "GLB and splitting bodies. CPU: the process's and its child's, user + system (on a "
+            "loaded machine the wall time grows, this does not)."
+        ),
+        "",
+        "| STEP file | size | B-rep faces | cylindrical | triangles | `load_part` | CPU | required |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    limits = {"single part, 9 holes": "≤ 0.3 s", "plate with 440 holes": "≤ 10 s"}
+    for name, f in step["files"].items():
+        lines.append(
+            f"| {name} | {f['bytes'] / 1000:.0f} kB | {f['faces']} | {f['cylinders']} | "
+            f"{f['triangles']:,} | {f['load_s']:.2f} s | {f['cpu_s']:.2f} s | {limits.get(name, '')} |"
+        )
+    return "\n".join(lines)
 
 
 def _child(args: list[str]) -> tuple[float, float, str]:
@@ -253,6 +350,65 @@ def tables(rows: dict, cli: dict, help_s: float, runs: int) -> str:
     return "\n".join(lines)
 
 
+def make_panel(width_mm: int, height_mm: int) -> Path:
+    """A sheet panel with 30 mm holes on a 200 mm pitch, as STL (generated once, in /tmp)."""
+    path = PANEL_DIR / f"panel_{width_mm}x{height_mm}.stl"
+    if not path.exists():
+        sys.path.insert(0, str(ROOT / "tools"))
+        from make_samples import write_stl
+
+        from o3dgrasp.testing import shapes
+
+        holes = [
+            (float(x), float(y), 30.0)
+            for x in range(100, width_mm, 200)
+            for y in range(100, height_mm, 200)
+        ]
+        v, t = shapes.plate_with_holes(
+            (float(width_mm), float(height_mm)), thickness_mm=1.5, holes=holes, segments=32
+        )
+        PANEL_DIR.mkdir(exist_ok=True)
+        write_stl(path, v, t)
+    return path
+
+
+def panel_sweep(runs: int) -> str:
+    """Whole-process time and peak memory of `o3dgrasp grasp` on growing panels."""
+    rows = []
+    for w, h, px in PANELS:
+        path = make_panel(w, h)
+        out = PANEL_DIR / "panel.json"
+        exe = [sys.executable, "-m", "o3dgrasp", "-q", "grasp", str(path), "--pixel-size", str(px),
+               "-g", str(GRIPPERS / "pad_small.toml"), "-g", str(GRIPPERS / "cups_4.toml"),
+               "--out", str(out)]
+        walls, peaks = [], []
+        for _ in range(runs if px >= 1.0 else 1):
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(exe, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            _, status, usage = os.wait4(proc.pid, 0)
+            walls.append(time.perf_counter() - t0)
+            if os.waitstatus_to_exitcode(status) != 0:
+                raise SystemExit(f"benchmark command failed: {' '.join(exe)}")
+            peaks.append(usage.ru_maxrss / 1024)
+        pixels = (w / px) * (h / px)
+        rows.append((w, h, px, pixels, statistics.median(walls), max(peaks)))
+    per_px_600 = next(r[4] / r[3] for r in rows if r[:3] == (600, 400, 1.0))
+    lines = [
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores; whole `o3dgrasp grasp` "
+        f"processes (imports and the JSON of every grasp included), pad_small + cups_4; median "
+        f"of {runs} runs (one at 0.5 mm).",
+        "",
+        "| panel (mm) | pixel | top-view pixels | whole process | peak RSS | time per pixel vs 600 x 400 |",
+        "|---|---|---|---|---|---|",
+    ]
+    for w, h, px, pixels, wall, peak in rows:
+        lines.append(
+            f"| {w} x {h} | {px:g} mm | {pixels / 1e6:.2f} M | {wall:.1f} s | {peak:.0f} MB | "
+            f"{wall / pixels / per_px_600:.2f}x |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -264,10 +420,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--write", action="store_true", help=f"update the table in {DOC.relative_to(ROOT)}"
     )
+    parser.add_argument("--step", action="store_true", help="only the STEP loading section")
+    parser.add_argument("--panels", action="store_true", help="only the big-panel sweep")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
+    parser.add_argument("--step-worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker is not None:
         print(json.dumps(worker(args.worker, args.runs)))
+        return 0
+    if args.step_worker:
+        print(json.dumps(step_worker(args.runs)))
+        return 0
+    if args.panels:
+        panels = panel_sweep(args.runs)
+        print(panels)
+        if args.write:
+            _write_block(panels, PANEL_BEGIN, PANEL_END)
+        return 0
+    make_step_files()  # generated outside the timed process
+    _, _, out = _child([sys.executable, __file__, "--step-worker", "--runs", str(args.runs)])
+    step = step_table(json.loads(out), args.runs)
+    print(step)
+    if args.write:
+        _write_block(step, STEP_BEGIN, STEP_END)
+    if args.step:
         return 0
     rows, cli = {}, {}
     for name in args.only or CONFIGS:
@@ -281,13 +457,17 @@ def main(argv: list[str] | None = None) -> int:
     text = tables(rows, cli, help_s, args.runs)
     print(text)
     if args.write:
-        doc = DOC.read_text()
-        pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.DOTALL)
-        if not pattern.search(doc):
-            raise SystemExit(f"{DOC}: no {BEGIN} … {END} block to update")
-        DOC.write_text(pattern.sub(lambda _: f"{BEGIN}\n{text}\n{END}", doc))
-        print(f"updated {DOC.relative_to(ROOT)}")
+        _write_block(text, BEGIN, END)
     return 0
+
+
+def _write_block(text: str, begin: str, end: str) -> None:
+    doc = DOC.read_text()
+    pattern = re.compile(re.escape(begin) + ".*?" + re.escape(end), re.DOTALL)
+    if not pattern.search(doc):
+        raise SystemExit(f"{DOC}: no {begin} … {end} block to update")
+    DOC.write_text(pattern.sub(lambda _: f"{begin}\n{text}\n{end}", doc))
+    print(f"updated {DOC.relative_to(ROOT)}")
 
 
 if __name__ == "__main__":

@@ -45,9 +45,12 @@ def pressure_mbar(overlap: np.ndarray) -> np.ndarray:
 
 def true_overlap(part, gripper, points_mm: np.ndarray, *, view_name: str = "+z") -> np.ndarray:
     """Share of the gripper's contact area on material at each object-frame point (fine grid)."""
-    from o3dgrasp.projection import project_part
+    from o3dgrasp import projection
 
-    view = next(v for v in project_part(part, pixel_size_mm=FINE_PIXEL_MM) if v.name == view_name)
+    # The fine raster is twenty times the heatmaps' resolution: no memory limit is asked
+    # for (the pipeline's), since only the projection is made.
+    views = projection.project_part(part, pixel_size_mm=FINE_PIXEL_MM)
+    view = next(v for v in views if v.name == view_name)
     footprint = gripper.footprint(FINE_PIXEL_MM)
     k = footprint.shape[0] // 2
     mask = np.pad(view.mask, k)
@@ -70,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     if str(_REPO) not in sys.path:
         sys.path.insert(0, str(_REPO))
     from o3dgrasp import lab
+    from o3dgrasp._files import write_atomic
     from o3dgrasp.gripper import load_gripper
     from o3dgrasp.part import load_part
     from o3dgrasp.projection import project_part
@@ -88,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     lines[0] += "," + ",".join(f"p{i}" for i in range(1, REPEATS + 1))
     for n, row in enumerate(repeats, start=1):
         lines[n] += "," + ",".join(f"{v:.1f}" for v in row)
-    Path(args.out).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    text = "\n".join(lines) + "\n"
+    write_atomic(args.out, text.encode("utf-8"), inputs=[PART, GRIPPER])
     print(f"wrote {args.out}: {len(grid)} points x {REPEATS} repeats")
     return 0
 

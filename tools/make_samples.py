@@ -5,7 +5,7 @@ Run from the repository root::
     .venv/bin/python tools/make_samples.py            # writes into samples/
     .venv/bin/python tools/make_samples.py --out-dir /tmp/samples
 
-The geometry comes from :mod:`o3dgrasp.shapes` (exact, watertight meshes); this script
+The geometry comes from :mod:`o3dgrasp.testing` (exact, watertight meshes); this script
 only converts it to Open3D meshes and writes ``parts/*.stl`` and
 ``grippers/cup_mesh.stl`` under the output folder.
 """
@@ -21,7 +21,7 @@ import numpy as np
 
 _REPO = Path(__file__).resolve().parents[1]
 
-#: Part files: name -> the :mod:`o3dgrasp.shapes` builder (default arguments) that makes it.
+#: Part files: name -> the :mod:`o3dgrasp.testing.parts` builder that makes it (its defaults).
 PARTS: dict[str, str] = {
     "plate_holes.stl": "plate_with_holes",
     "hex_plate.stl": "hexagon_plate",
@@ -34,12 +34,19 @@ PARTS: dict[str, str] = {
 
 
 def _shapes():
-    """Import :mod:`o3dgrasp.shapes`, also when run as a script from an uninstalled checkout."""
+    """Import :mod:`o3dgrasp.testing.shapes`, also when run from an uninstalled checkout."""
     if str(_REPO) not in sys.path:
         sys.path.insert(0, str(_REPO))
-    from o3dgrasp import shapes
+    from o3dgrasp.testing import shapes
 
     return shapes
+
+
+def _volume_mm3(vertices: np.ndarray, triangles: np.ndarray) -> float:
+    """The enclosed volume as the part loader computes it."""
+    from o3dgrasp.part import mesh_properties
+
+    return mesh_properties(vertices, triangles)[1]
 
 
 def _import_open3d():
@@ -75,10 +82,10 @@ def cup_mesh(
     z_cup = -cup_length_mm
     z_bottom = z_cup - body_length_mm
     profile = [(0.0, z_bottom), (rb, z_bottom), (rb, z_cup), (rc, z_cup), (rc, 0.0), (0.0, 0.0)]
-    return _shapes()._revolve_profile(profile, segments=segments)
+    return _shapes().revolve_profile(profile, segments=segments)
 
 
-def write_stl(path: Path, vertices: np.ndarray, triangles: np.ndarray, o3d=None) -> None:
+def write_stl(path: Path, vertices: np.ndarray, triangles: np.ndarray, *, o3d=None) -> None:
     """Write a binary STL with per-triangle normals."""
     o3d = o3d or _import_open3d()
     mesh = o3d.geometry.TriangleMesh(
@@ -109,12 +116,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     for rel, build in jobs:
         vertices, triangles = build()
         path = args.out_dir / rel
-        write_stl(path, vertices, triangles, o3d)
+        write_stl(path, vertices, triangles, o3d=o3d)
         size = vertices.max(axis=0) - vertices.min(axis=0)
         print(
             f"wrote {path}: {len(triangles)} triangles, "
             f"bbox {size[0]:g} x {size[1]:g} x {size[2]:g} mm, "
-            f"volume {shapes.signed_volume(vertices, triangles):.6g} mm^3, "
+            f"volume {_volume_mm3(vertices, triangles):.6g} mm^3, "
             f"{path.stat().st_size} bytes"
         )
     return 0

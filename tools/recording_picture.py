@@ -23,11 +23,13 @@ The picture in docs/recording.md (docs/images/recording.png) is made with::
 from __future__ import annotations
 
 import argparse
+import io
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from o3dgrasp._files import write_atomic
 from o3dgrasp.recording import COLOURS, RAW_HEATMAPS, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -174,10 +176,13 @@ def _scene(ax, data: dict, gripper: str, units: str) -> None:
     app = data[f"{g}/approach"].values
     o, v = app["Arrows3D:origins"][:top], app["Arrows3D:vectors"][:top]
     ax.quiver(*o.T, *v.T, color=_rgb("approach"), lw=1.5, arrow_length_ratio=0.25)
+    # Footprints are drawn for the best grasps only (the recording's detailed ones),
+    # outline by outline, each for every detailed pose.
+    detailed = len(app["Arrows3D:vectors"])
     strips = data[f"{g}/footprint"].values["LineStrips3D:strips"]
-    per_grasp = len(strips) // max(len(pos), 1)
+    per_grasp = len(strips) // max(detailed, 1)
     chosen = (
-        [np.asarray(s) for i, s in enumerate(strips) if i % len(pos) < top] if per_grasp else []
+        [np.asarray(s) for i, s in enumerate(strips) if i % detailed < top] if per_grasp else []
     )
     ax.add_collection3d(Line3DCollection(chosen, colors=[_rgb("footprint")], linewidths=1.0))
     if len(pos):
@@ -283,10 +288,13 @@ def draw(rrd: Path, out: Path, *, dpi: int = 100) -> Path:
         fontsize=12,
         y=0.995,
     )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
+    drawn = io.BytesIO()
+    fig.savefig(drawn, dpi=dpi, format="png")
     plt.close(fig)
-    Image.open(out).convert("RGB").save(out, optimize=True)  # no alpha: a smaller file
+    png = io.BytesIO()
+    Image.open(drawn).convert("RGB").save(png, format="png", optimize=True)  # no alpha: smaller
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(out, png.getvalue(), inputs=[rrd])
     return out
 
 

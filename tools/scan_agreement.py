@@ -44,9 +44,10 @@ LIMITS = {"position_mm": 2.0, "angle_deg": 3.0, "rms": 0.05, "moved_mm": 0.01, "
 
 def measure(part_path: Path, *, pixel_size: float, seed: int, workdir: Path) -> dict:
     """All figures of one sample part, one row per gripper."""
-    from o3dgrasp import Settings, generate_grasps, load_gripper, load_part, shapes
+    from o3dgrasp import Settings, generate_grasps, load_gripper, load_part
     from o3dgrasp.holding import part_mass_kg
-    from o3dgrasp.scansim import (
+    from o3dgrasp.testing import shapes
+    from o3dgrasp.testing.scans import (
         cad_run_like,
         compare_motion,
         compare_runs,
@@ -64,7 +65,7 @@ def measure(part_path: Path, *, pixel_size: float, seed: int, workdir: Path) -> 
     scan = load_part(scan_path, pixel_size_mm=pixel_size)
     load_s = time.perf_counter() - t0
     scan_result = generate_grasps(scan, grippers, settings)
-    cad_result = cad_run_like(scan_result, cad, grippers, settings)
+    cad_result = cad_run_like(scan_result, cad, grippers, settings=settings)
     agreement = compare_runs(cad_result, scan_result)
 
     motion = shapes.random_rigid_transform(seed + 1)
@@ -152,8 +153,8 @@ def compare_methods(*, pixel_size: float, seed: int) -> str:
     from o3dgrasp._open3d import import_open3d
     from o3dgrasp.holding import part_mass_kg
     from o3dgrasp.part import make_part
-    from o3dgrasp.scansim import cad_run_like, compare_runs, synthetic_scan
     from o3dgrasp.sources.pointcloud import point_spacing_mm, points_to_geometry
+    from o3dgrasp.testing.scans import cad_run_like, compare_runs, synthetic_scan
 
     o3d = import_open3d()
     grippers = [load_gripper(g) for g in GRIPPERS]
@@ -206,7 +207,7 @@ def compare_methods(*, pixel_size: float, seed: int) -> str:
         seconds = time.perf_counter() - t0
         part = make_part(vertices, triangles, path=name, seen_from=up)
         scan_run = generate_grasps(part, grippers, settings)
-        a = compare_runs(cad_run_like(scan_run, cad, grippers, settings), scan_run)
+        a = compare_runs(cad_run_like(scan_run, cad, grippers, settings=settings), scan_run)
         lines.append(
             f"| {name} | {seconds:.1f} s | {max(x.position_mm for x in a):.2f} mm "
             f"| {max(x.angle_deg for x in a):.2f}° | {max(x.og_rms for x in a):.4f} "

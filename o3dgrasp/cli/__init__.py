@@ -36,15 +36,23 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run 'o3dgrasp COMMAND --help' for a command's options. Docs: docs/cli.md",
     )
     parser.add_argument("--version", action="version", version=f"o3dgrasp {__version__}")
-    verbosity = parser.add_mutually_exclusive_group()
-    verbosity.add_argument(
-        "-v", "--verbose", action="store_true", help="also print progress details"
-    )
-    verbosity.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    _add_verbosity(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for command in COMMANDS:
         command.add_parser(sub)
+    for command_parser in sub.choices.values():  # `o3dgrasp grasp … -q` works too
+        _add_verbosity(command_parser, default=argparse.SUPPRESS)
     return parser
+
+
+def _add_verbosity(parser: argparse.ArgumentParser, *, default=False) -> None:
+    verbosity = parser.add_mutually_exclusive_group()
+    verbosity.add_argument(
+        "-v", "--verbose", action="store_true", default=default, help="also print progress details"
+    )
+    verbosity.add_argument(
+        "-q", "--quiet", action="store_true", default=default, help="print errors only"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

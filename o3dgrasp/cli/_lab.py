@@ -8,9 +8,13 @@ from __future__ import annotations
 import argparse
 
 from ..errors import InvalidInputError
-from ._options import add_heatmap_options, add_mass_option, add_projection_options
-
-VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")  # o3dgrasp.projection.VIEW_NAMES
+from ..settings import VIEW_NAMES
+from ._options import (
+    add_heatmap_options,
+    add_mass_option,
+    add_projection_options,
+    settings_from_args,
+)
 
 
 def add_geometry_options(
@@ -25,7 +29,9 @@ def add_geometry_options(
         help="the view the measurement points lie on (default +z, the top view)",
     )
     add_projection_options(
-        p, units_help="the part file's length unit; CSV coordinates are in it too (default mm)"
+        p,
+        units_help="the part file's length unit; CSV coordinates are in it too (default: the "
+        "unit a STEP file declares, else mm)",
     )
     add_mass_option(p)
     if heatmaps:
@@ -33,37 +39,65 @@ def add_geometry_options(
 
 
 def settings_from(args: argparse.Namespace, *, weights=None):
-    from ..settings import Settings, Weights
+    """The run's Settings (:func:`settings_from_args`), with *weights* instead of --weights."""
+    import dataclasses
 
-    if weights is None:
-        weights = Weights.parse(args.weights) if getattr(args, "weights", None) else Weights()
-    return Settings(
-        pixel_size_mm=args.pixel_size,
-        weights=weights,
-        views=args.views,
-        min_view_fraction=args.min_view_fraction,
-        cog=getattr(args, "cog", "mass"),
-        smoothness=getattr(args, "smoothness", "plane"),
-        mass_kg=args.mass,
-    )
+    settings = settings_from_args(args)
+    return dataclasses.replace(settings, weights=weights) if weights is not None else settings
 
 
 def add_set_arguments(p: argparse.ArgumentParser) -> None:
-    """The measurement sets: PART with --gripper and --measurements, or PART:GRIPPER:CSV …
-    (read back by :func:`parse_sets`)."""
+    """The measurement sets: PART with --gripper and --measurements, --set PART GRIPPER CSV
+    (repeatable), or PART:GRIPPER:CSV … (read back by :func:`parse_sets`)."""
     p.add_argument(
         "sets",
-        nargs="+",
+        nargs="*",
         metavar="PART | PART:GRIPPER:CSV",
         help="the part (with --gripper and --measurements), or measurement sets",
     )
     p.add_argument("--gripper", "-g", metavar="G.toml", help="gripper file (with one PART)")
     p.add_argument("--measurements", "-m", metavar="CSV", help="measurement file (with one PART)")
+    p.add_argument(
+        "--set",
+        nargs=3,
+        action="append",
+        dest="measurement_sets",
+        metavar=("PART", "GRIPPER", "CSV"),
+        help="a measurement set: part, gripper file and measurement CSV (repeat for more); "
+        "paths may hold ':'",
+    )
+
+
+def split_colon_set(text: str, command: str) -> tuple[str, str, str]:
+    """``PART:GRIPPER:CSV`` as three paths, each of which may start with a Windows drive.
+
+    A one-letter field followed by a field that starts with ``\\`` or ``/`` is a drive
+    (``C:\\parts\\a.stl``), not two fields; anything that does not then come out as three
+    non-empty paths is refused with a pointer to ``--set``, never guessed at.
+    """
+    pieces = text.split(":")
+    fields: list[str] = []
+    k = 0
+    while k < len(pieces):
+        piece = pieces[k]
+        is_drive = len(piece) == 1 and piece.isascii() and piece.isalpha()
+        if is_drive and k + 1 < len(pieces) and pieces[k + 1][:1] in ("\\", "/"):
+            fields.append(f"{piece}:{pieces[k + 1]}")
+            k += 2
+        else:
+            fields.append(piece)
+            k += 1
+    if len(fields) != 3 or not all(fields):
+        raise InvalidInputError(
+            f"{command}: {text!r} is not PART:GRIPPER:CSV (for paths that hold ':' use "
+            "--set PART GRIPPER CSV, or give one PART with --gripper and --measurements)"
+        )
+    return fields[0], fields[1], fields[2]
 
 
 def parse_sets(args: argparse.Namespace, command: str) -> list[tuple[str, str, str]]:
-    """``(part, gripper, csv)`` triples from ``PART --gripper G --measurements CSV`` or
-    from ``PART:GRIPPER:CSV`` arguments."""
+    """``(part, gripper, csv)`` triples from ``PART --gripper G --measurements CSV``, from
+    ``PART:GRIPPER:CSV`` arguments and from ``--set PART GRIPPER CSV`` options, in that order."""
     single = args.gripper is not None or args.measurements is not None
     if single:
         if args.gripper is None or args.measurements is None:
@@ -71,18 +105,20 @@ def parse_sets(args: argparse.Namespace, command: str) -> list[tuple[str, str, s
         if len(args.sets) != 1:
             raise InvalidInputError(
                 f"{command}: with --gripper and --measurements give one PART "
-                f"(got {len(args.sets)}); for several use PART:GRIPPER:CSV"
+                f"(got {len(args.sets)}); for several use --set PART GRIPPER CSV"
             )
-        return [(args.sets[0], args.gripper, args.measurements)]
-    triples = []
-    for text in args.sets:
-        fields = text.split(":")
-        if len(fields) != 3 or not all(fields):
-            raise InvalidInputError(
-                f"{command}: {text!r} is not PART:GRIPPER:CSV "
-                "(or give one PART with --gripper and --measurements)"
-            )
-        triples.append(tuple(fields))
+        triples = [(args.sets[0], args.gripper, args.measurements)]
+    else:
+        triples = [split_colon_set(text, command) for text in args.sets]
+    for fields in args.measurement_sets or ():
+        if not all(fields):
+            raise InvalidInputError(f"{command}: --set needs three non-empty paths, got {fields}")
+        triples.append((fields[0], fields[1], fields[2]))
+    if not triples:
+        raise InvalidInputError(
+            f"{command}: give a PART with --gripper and --measurements, or measurement sets "
+            "(--set PART GRIPPER CSV or PART:GRIPPER:CSV)"
+        )
     return triples
 
 
@@ -101,8 +137,16 @@ class Loader:
         from ..part import load_part
 
         if path not in self._parts:
-            self._parts[path] = load_part(path, units=self.args.units)
+            self._parts[path] = load_part(path, units=self.args.units, body=self.args.body)
         return self._parts[path]
+
+    def mm_per_unit(self, path: str) -> float:
+        """Millimetres per unit of the part file (its CSV files are in its unit)."""
+        from ..settings import UNITS_TO_MM
+
+        if self.args.units is not None:
+            return UNITS_TO_MM[self.args.units]
+        return self.part(path).mm_per_unit  # the unit the file declares, else mm
 
     def gripper(self, path: str):
         from ..gripper import load_gripper
@@ -124,7 +168,7 @@ class Loader:
                 self._views[part_path] = project_part(
                     part,
                     pixel_size_mm=s.pixel_size_mm,
-                    views=s.views,
+                    view_axes=s.view_axes,
                     min_view_fraction=s.min_view_fraction,
                 )
             self._results[key] = generate_grasps(

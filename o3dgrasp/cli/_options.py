@@ -1,35 +1,122 @@
 """Options shared by several subcommands, defined once so their help and defaults agree.
 
-Nothing heavy is imported here: ``o3dgrasp --help`` imports this module.
+Defaults and choices come from :mod:`o3dgrasp.settings` (the library's own), and
+:func:`settings_from_args` is the one place the CLI builds a
+:class:`~o3dgrasp.settings.Settings`.  Nothing heavy is imported here: ``o3dgrasp --help``
+imports this module.
 """
 
 from __future__ import annotations
 
 import argparse
 
+from ..settings import (
+    COG_MODES,
+    OVERLAP_MODES,
+    SMOOTHNESS_MODES,
+    UNITS_TO_MM,
+    VIEW_AXES,
+    Settings,
+    Weights,
+)
+
+__all__ = [
+    "add_grasp_options",
+    "add_heatmap_options",
+    "add_mass_option",
+    "add_motion_options",
+    "grippers_with_motion",
+    "add_projection_options",
+    "settings_from_args",
+]
+
+_DEFAULT = Settings()
+
+#: option dest -> Settings field, for every option :func:`settings_from_args` reads.
+_FIELDS = {
+    "pixel_size": "pixel_size_mm",
+    "grid": "grid_mm",
+    "pick_tolerance": "pick_tolerance",
+    "views": "view_axes",
+    "min_view_fraction": "min_view_fraction",
+    "cog": "cog_mode",
+    "overlap": "overlap_mode",
+    "smoothness": "smoothness_mode",
+    "max_grasps": "max_grasps",
+    "angle_step": "angle_step_deg",
+    "density": "density_g_cm3",
+    "mass": "mass_kg",
+    "accel": "accel_m_s2",
+    "min_safety": "min_safety",
+}
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """The :class:`Settings` of the options a command defines; the others keep their defaults.
+
+    Raises
+    ------
+    InvalidInputError
+        A value out of range (one line naming the setting).
+    """
+    from ..errors import InvalidInputError
+
+    # An option left out (None) keeps the library's default.
+    values = {
+        field: getattr(args, dest)
+        for dest, field in _FIELDS.items()
+        if getattr(args, dest, None) is not None
+    }
+    try:
+        weights = getattr(args, "weights", None)
+        if weights:
+            values["weights"] = Weights.parse(weights)
+        return Settings(**values)
+    except InvalidInputError as exc:
+        # Say it in the words the user typed: `--max-grasps`, not the field `max_grasps`.
+        text = str(exc).replace("`weights.", "`--weights ")
+        for dest, field in _FIELDS.items():
+            text = text.replace(f"`{field}`", f"`--{dest.replace('_', '-')}`")
+        raise InvalidInputError(text) from None
+
+
+def _weights_text(weights: Weights) -> str:
+    return ",".join(f"{k}={v:g}" for k, v in weights.as_dict().items())
+
 
 def add_projection_options(p: argparse.ArgumentParser, *, units_help: str) -> None:
-    """How the part file is read and projected: --units, --pixel-size, --views, --min-view-fraction."""
-    p.add_argument("--units", choices=("mm", "m", "in"), default="mm", help=units_help)
+    """How the part file is read and projected: --units, --body, --pixel-size, --views,
+    --min-view-fraction."""
+    # None: the unit a STEP file declares, else mm (o3dgrasp.part.load_part).
+    p.add_argument("--units", choices=tuple(UNITS_TO_MM), default=None, help=units_help)
+    p.add_argument(
+        "--body",
+        metavar="NAME|INDEX",
+        help="which body of a part file that holds several (a STEP assembly's part by its "
+        "name, or any file's body by its index, largest first); without it such a file is "
+        "an error that lists its bodies",
+    )
     p.add_argument(
         "--pixel-size",
         type=float,
-        default=1.0,
+        default=_DEFAULT.pixel_size_mm,
         metavar="MM",
-        help="projection pixel size in mm (default 1.0)",
+        help=f"projection pixel size in mm (default {_DEFAULT.pixel_size_mm:g})",
     )
     p.add_argument(
         "--views",
-        choices=("principal", "world"),
-        default="principal",
-        help="view axes: the part's principal frame (default) or the file's own axes",
+        choices=VIEW_AXES,
+        default=_DEFAULT.view_axes,
+        help=f"view axes: the part's principal frame or the file's own axes "
+        f"(default {_DEFAULT.view_axes})",
     )
     p.add_argument(
         "--min-view-fraction",
         type=float,
-        default=0.6,
+        default=_DEFAULT.min_view_fraction,
         metavar="F",
-        help="discard views with fewer valid pixels than F x the largest view's (default 0.6)",
+        help="discard views with fewer valid pixels than F x the largest view's "
+        f"(default {_DEFAULT.min_view_fraction:g})",
     )
 
 
@@ -39,19 +126,28 @@ def add_heatmap_options(p: argparse.ArgumentParser, *, weights: bool = True) -> 
         p.add_argument(
             "--weights",
             metavar="og=..,ow=..,cog=..,s=..",
-            help="heatmap weights (default og=1.8,ow=0.01,cog=1.5,s=0.5)",
+            help=f"heatmap weights (default {_weights_text(_DEFAULT.weights)})",
         )
     p.add_argument(
         "--cog",
-        choices=("mass", "projection"),
-        default="mass",
-        help="centre of gravity: 3-D centre of mass (default) or the paper's pixel centroid",
+        choices=COG_MODES,
+        default=_DEFAULT.cog_mode,
+        help="centre of gravity: 3-D centre of mass or the paper's pixel centroid "
+        f"(default {_DEFAULT.cog_mode})",
+    )
+    p.add_argument(
+        "--overlap",
+        choices=OVERLAP_MODES,
+        default=_DEFAULT.overlap_mode,
+        help="overlap H_o: material within the gripper's compliance of the contact height, "
+        f"or at any height as in the paper (default {_DEFAULT.overlap_mode})",
     )
     p.add_argument(
         "--smoothness",
-        choices=("plane", "paper"),
-        default="plane",
-        help="smoothness: RMS plane residual (default) or the paper's mean height difference",
+        choices=SMOOTHNESS_MODES,
+        default=_DEFAULT.smoothness_mode,
+        help="smoothness: RMS plane residual or the paper's mean height difference "
+        f"(default {_DEFAULT.smoothness_mode})",
     )
 
 
@@ -61,4 +157,105 @@ def add_mass_option(p: argparse.ArgumentParser) -> None:
         type=float,
         metavar="KG",
         help="part mass, instead of volume x density (needed for open meshes such as scans)",
+    )
+
+
+def add_motion_options(p: argparse.ArgumentParser) -> None:
+    """--approach-distance and --retreat-distance: the straight moves, for every gripper."""
+    # Not imported from o3dgrasp.gripper, which imports numpy: `o3dgrasp --help` stays light.
+    for move, verb in (("approach", "before"), ("retreat", "after")):
+        p.add_argument(
+            f"--{move}-distance",
+            type=float,
+            metavar="MM",
+            help=f"straight move along the approach axis {verb} each grasp, mm, for every "
+            f"gripper (default: the gripper file's `{move}_distance`, else 50)",
+        )
+
+
+def grippers_with_motion(grippers: list, args: argparse.Namespace) -> list:
+    """*grippers* with the approach and retreat distances the options give (if any).
+
+    Raises
+    ------
+    InvalidInputError
+        A distance that is negative or not finite.
+    """
+    import dataclasses
+
+    from .. import _checks
+
+    changes = {
+        f"{move}_distance_mm": _checks.number(
+            f"--{move}-distance", getattr(args, f"{move}_distance"), low=0.0
+        )
+        for move in ("approach", "retreat")
+        if getattr(args, f"{move}_distance", None) is not None
+    }
+    return [dataclasses.replace(g, **changes) for g in grippers] if changes else grippers
+
+
+def _grid(text: str) -> tuple[float, float]:
+    parts = text.lower().replace("x", ",").split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MM or WxH in mm, got {text!r}") from None
+    if len(values) == 1:
+        values = values * 2
+    if len(values) != 2:
+        raise argparse.ArgumentTypeError(f"expected MM or WxH in mm, got {text!r}")
+    return values
+
+
+def add_grasp_options(p: argparse.ArgumentParser) -> None:
+    """The grasp grid, orientations, mass and safety options of every command that grasps."""
+    d = _DEFAULT
+    p.add_argument(
+        "--grid",
+        type=_grid,
+        default=d.grid_mm,
+        metavar="MM|WxH",
+        help=f"grasp grid cell in mm (default {d.grid_mm[0]:g})",
+    )
+    p.add_argument(
+        "--pick-tolerance",
+        type=float,
+        default=d.pick_tolerance,
+        metavar="FRACTION",
+        help=(
+            "a cell's grasp is the middle of its candidates within this fraction of the "
+            f"largest possible H_c of the cell's best (default {d.pick_tolerance:g}; 0: the "
+            "best pixel)"
+        ),
+    )
+    add_heatmap_options(p)
+    p.add_argument("--max-grasps", type=int, metavar="N", help="keep at most N grasps per gripper")
+    p.add_argument(
+        "--angle-step",
+        type=float,
+        metavar="DEG",
+        help="step between gripper orientations (default: the gripper's own angle_step, else 15)",
+    )
+    p.add_argument(
+        "--density",
+        type=float,
+        default=d.density_g_cm3,
+        metavar="G_CM3",
+        help=f"part material density for its mass (default {d.density_g_cm3:g}, steel)",
+    )
+    add_mass_option(p)
+    p.add_argument(
+        "--accel",
+        type=float,
+        default=d.accel_m_s2,
+        metavar="M_S2",
+        help=f"robot acceleration added to gravity in the safety factor (default {d.accel_m_s2:g})",
+    )
+    p.add_argument(
+        "--min-safety",
+        type=float,
+        metavar="F",
+        help="grasps whose holding force / load or peel safety is below F do not hold and "
+        f"are ranked last (default {d.min_safety:g}; needs the part's mass)",
     )

@@ -9,15 +9,17 @@ from ._lab import Loader, add_geometry_options, add_set_arguments, parse_sets, s
 
 HELP = "correlate a heatmap with measured vacuum pressure (the paper's Table 1)"
 # The keys of o3dgrasp.lab.HEATMAPS (not imported here: it needs numpy).
-HEATMAP_NAMES = (
-    "overlap",
-    "overlap_gripper",
-    "overlap_workpiece",
-    "cog",
-    "smoothness",
-    "roughness",
-    "combined",
-)
+HEATMAP_NAMES = ("H_o", "H_og", "H_ow", "H_cog", "H_s", "roughness_mm", "H_c")
+#: The names --heatmap took before the heatmaps had one name each; still accepted.
+FORMER_HEATMAP_NAMES = {
+    "overlap": "H_o",
+    "overlap_gripper": "H_og",
+    "overlap_workpiece": "H_ow",
+    "cog": "H_cog",
+    "smoothness": "H_s",
+    "roughness": "roughness_mm",
+    "combined": "H_c",
+}
 TABLE_FORMATS = {".md": "md", ".csv": "csv", ".json": "json"}
 
 
@@ -29,8 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "Sample a heatmap (bilinear) at the measured points and correlate it with the "
             "mean measured pressure: n, Pearson r with its p-value, Spearman rho, maximum "
             "pressure and maximum overlap, as in the paper's Table 1. Give one PART with "
-            "--gripper and --measurements, or several PART:GRIPPER:CSV sets for the whole "
-            "table with its average row. The measurement CSV has x, y (optionally z) in "
+            "--gripper and --measurements, or several sets (--set PART GRIPPER CSV, or "
+            "PART:GRIPPER:CSV) for the whole table with its average row. The measurement CSV has x, y (optionally z) in "
             "the part file's frame and units and one or more pressure columns p1, p2, ... "
             "(the repeats, averaged). See docs/lab.md."
         ),
@@ -43,9 +45,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_set_arguments(p)
     p.add_argument(
         "--heatmap",
+        type=_heatmap_name,
         choices=HEATMAP_NAMES,
-        default="overlap",
-        help="the heatmap to correlate (default overlap, H_o, as in the paper)",
+        default="H_o",
+        help="the heatmap to correlate (default H_o, the overlap, as in the paper)",
     )
     p.add_argument(
         "--out",
@@ -64,6 +67,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def _heatmap_name(text: str) -> str:
+    return FORMER_HEATMAP_NAMES.get(text, text)
+
+
 def _plot_paths(triples, plots_dir: str | None) -> list[Path]:
     paths = []
     for _, gripper, csv_path in triples:
@@ -79,14 +86,25 @@ def _plot_paths(triples, plots_dir: str | None) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import lab
-    from ..errors import InvalidInputError
-    from ..io import check_writable, write_atomic
-    from ..settings import UNITS_TO_MM
+    from .._files import Outputs
 
     triples = parse_sets(args, "evaluate")
     settings = settings_from(args)
-    table_format = None
+    with Outputs(inputs=[path for triple in triples for path in triple]) as outputs:
+        written = _evaluate(args, triples, settings=settings, outputs=outputs)
+        outputs.commit()
+    if not args.quiet:
+        for path in written:
+            print(f"wrote {path}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace, triples, *, settings, outputs) -> list[Path]:
+    """Check the outputs, evaluate every set, print the table and stage the files."""
+    from .. import lab
+    from ..errors import InvalidInputError
+
+    table_path, table_format = None, None
     if args.out:
         suffix = Path(args.out).suffix.lower()
         if suffix not in TABLE_FORMATS:
@@ -94,18 +112,17 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.out}: the table format comes from the suffix: .md, .csv or .json"
             )
         table_format = TABLE_FORMATS[suffix]
-        check_writable(args.out)
+        table_path = outputs.file(args.out, "--out")
     plot_paths = [] if args.no_plots else _plot_paths(triples, args.plots)
-    for path in plot_paths:
-        check_writable(path)
+    plot_paths = [outputs.file(path, "--plots") for path in plot_paths]
     if plot_paths:
-        from ..report import require_matplotlib
+        from ..figures import require_matplotlib
 
         require_matplotlib()
 
     # The measurement files first: a bad one fails in a moment, before any projection.
-    measured = [lab.read_measurements(t[2], mm_per_unit=UNITS_TO_MM[args.units]) for t in triples]
     loader = Loader(args, settings)
+    measured = [lab.read_measurements(t[2], mm_per_unit=loader.mm_per_unit(t[0])) for t in triples]
     evaluations = [
         lab.evaluate(
             loader.result(part_path, gripper_path), m, view=args.view, heatmap=args.heatmap
@@ -113,17 +130,15 @@ def run(args: argparse.Namespace) -> int:
         for (part_path, gripper_path, _), m in zip(triples, measured, strict=True)
     ]
 
-    # Everything is computed before the first file is written: no partial output.
-    files: list[tuple[Path, bytes]] = []
+    # Everything is staged, and committed together by the caller: no partial output.
     if plot_paths:
-        from ..report import scatter_png
+        from ..figures import scatter_png
 
-        files += [(p, scatter_png(e)) for p, e in zip(plot_paths, evaluations, strict=True)]
+        for path, e in zip(plot_paths, evaluations, strict=True):
+            outputs.stage(path, scatter_png(e))
     rows = [e.row() for e in evaluations]
-    if table_format:
-        files.append((Path(args.out), lab.format_table(rows, table_format).encode("utf-8")))
-    for path, data in files:
-        write_atomic(path, data)
+    if table_path is not None:
+        outputs.stage(table_path, lab.format_table(rows, table_format).encode("utf-8"))
 
     if not args.quiet:
         label = lab.HEATMAPS[args.heatmap].label
@@ -133,6 +148,4 @@ def run(args: argparse.Namespace) -> int:
             "max overlap: 255 x max(w_og*H_og + w_ow*H_ow) over the part, Table 1's scale "
             f"(255 x {settings.weights.og:g} = {255 * settings.weights.og:g}: full fit)"
         )
-        for path, _ in files:
-            print(f"wrote {path}")
-    return 0
+    return [*plot_paths, *([table_path] if table_path is not None else [])]

@@ -26,8 +26,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "docs/lab.md."
         ),
         epilog=(
-            "example: o3dgrasp fit-weights a.stl:pad.toml:a.csv b.stl:pad.toml:b.csv "
-            "--out weights.json"
+            "example: o3dgrasp fit-weights --set a.stl pad.toml a.csv "
+            "--set b.stl pad.toml b.csv --out weights.json"
         ),
     )
     add_set_arguments(p)
@@ -60,31 +60,50 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import lab
-    from ..errors import InvalidInputError
-    from ..fitting import fit_set, fit_weights
-    from ..io import check_writable, write_atomic, write_json
-    from ..settings import UNITS_TO_MM, Weights
+    from .. import _checks
+    from .._files import Outputs
+    from ..settings import Weights
 
     triples = parse_sets(args, "fit-weights")
     start = Weights.parse(args.start) if args.start else Weights()
-    if not (math.isfinite(args.max_weight) and args.max_weight > 0):
-        raise InvalidInputError(f"--max-weight must be > 0, got {args.max_weight:g}")
+    _checks.positive("--max-weight", args.max_weight)
     settings = settings_from(args, weights=start)
-    if args.out:
-        check_writable(args.out)
-    plot = args.plot or (str(Path(args.out).with_suffix(".png")) if args.out else None)
-    if plot:
-        from ..report import require_matplotlib
+    with Outputs(inputs=[path for triple in triples for path in triple]) as outputs:
+        out = outputs.file(args.out, "--out") if args.out else None
+        plot = args.plot or (Path(args.out).with_suffix(".png") if args.out else None)
+        plot = outputs.file(plot, "--plot") if plot else None
+        if plot is not None:
+            from ..figures import require_matplotlib
 
-        check_writable(plot)
-        require_matplotlib()
+            require_matplotlib()
+        fit = _fit(args, triples, start=start, settings=settings)
+        # Everything is staged, then committed together: no partial output.
+        if out is not None:
+            from ..document import dumps
+
+            outputs.stage(out, dumps(_document(fit, triples)).encode("utf-8"))
+        if plot is not None:
+            from ..figures import fit_png
+
+            outputs.stage(plot, fit_png(fit))
+        outputs.commit()
+    if not args.quiet:
+        _print(fit, args.view)
+        for path in (out, plot):
+            if path is not None:
+                print(f"wrote {path}")
+    return 0
+
+
+def _fit(args: argparse.Namespace, triples, *, start, settings):
+    """Reduce every set to its features and fit the weights."""
+    from .. import lab
 
     # The measurement files first: a bad one fails in a moment, before any projection.
-    measured = [lab.read_measurements(t[2], mm_per_unit=UNITS_TO_MM[args.units]) for t in triples]
     loader = Loader(args, settings)
+    measured = [lab.read_measurements(t[2], mm_per_unit=loader.mm_per_unit(t[0])) for t in triples]
     sets = [
-        fit_set(loader.result(part_path, gripper_path), m, view=args.view)
+        lab.fit_set(loader.result(part_path, gripper_path), m, view=args.view)
         for (part_path, gripper_path, _), m in zip(triples, measured, strict=True)
     ]
     names = [s.name for s in sets]
@@ -92,29 +111,12 @@ def run(args: argparse.Namespace) -> int:
         sets = [
             type(s)(f"{s.name}#{i}", s.features, s.pressure) for i, s in enumerate(sets, start=1)
         ]
-    fit = fit_weights(
+    return lab.fit_weights(
         sets,
         start=start,
         fit=[k.strip() for k in args.fit.split(",") if k.strip()],
         max_weight=args.max_weight,
     )
-
-    document = _document(fit, triples)
-    picture = None
-    if plot:
-        from ..report import fit_png
-
-        picture = fit_png(fit)
-    if args.out:
-        write_json(args.out, document)
-    if plot:
-        write_atomic(plot, picture)
-    if not args.quiet:
-        _print(fit, args.view)
-        for path in (args.out, plot):
-            if path:
-                print(f"wrote {path}")
-    return 0
 
 
 def _weights_text(w) -> str:
@@ -122,13 +124,14 @@ def _weights_text(w) -> str:
 
 
 def _document(fit, triples) -> dict:
-    from ..io import _clean
+    from ..document import clean
+    from ..results import TERMS
 
-    return _clean(
+    return clean(
         {
             "objective": "mean Pearson r of H_c with the mean pressure over the sets",
             "fitted": list(fit.fitted),
-            "held": [k for k in ("og", "ow", "cog", "s") if k not in fit.fitted],
+            "held": [k for k in TERMS if k not in fit.fitted],
             "no_effect": list(fit.inert),
             "max_weight": fit.max_weight,
             "start": fit.start.as_dict(),
@@ -161,6 +164,8 @@ def _document(fit, triples) -> dict:
 
 
 def _print(fit, view: str) -> None:
+    from ..results import TERMS
+
     print(f"{len(fit.names)} measurement set(s), view {view}; r = Pearson r of H_c with pressure")
     print(f"{'weights':<18} {'og':>6} {'ow':>6} {'cog':>7} {'s':>7}  {'mean r':>7}")
     for label, w, r in (
@@ -168,7 +173,7 @@ def _print(fit, view: str) -> None:
         ("fitted", fit.weights, fit.mean_r_fitted),
     ):
         print(f"{label:<18} {w.og:6.3g} {w.ow:6.3g} {w.cog:7.3f} {w.s:7.3f}  {r:7.3f}")
-    held = [k for k in ("og", "ow", "cog", "s") if k not in fit.fitted]
+    held = [k for k in TERMS if k not in fit.fitted]
     print(f"fitted: {', '.join(fit.fitted) or 'nothing'}; held at the start: {', '.join(held)}")
     if fit.inert:
         print(

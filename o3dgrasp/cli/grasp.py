@@ -3,25 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+import time
 
 from ..errors import InvalidInputError
-from ._options import add_heatmap_options, add_mass_option, add_projection_options
+from ._options import (
+    add_grasp_options,
+    add_motion_options,
+    add_projection_options,
+    grippers_with_motion,
+    settings_from_args,
+)
 
 HELP = "generate and rank grasps on a part for one or more grippers"
 
-
-def _grid(text: str) -> tuple[float, float]:
-    parts = text.lower().replace("x", ",").split(",")
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected MM or WxH in mm, got {text!r}") from None
-    if len(values) == 1:
-        values = values * 2
-    if len(values) != 2:
-        raise argparse.ArgumentTypeError(f"expected MM or WxH in mm, got {text!r}")
-    return values
+_log = logging.getLogger(__name__)
 
 
 def _key_value(text: str) -> tuple[str, str]:
@@ -49,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "part",
         metavar="PART",
-        help="part file: a mesh (STL, OBJ, PLY, OFF, GLB, GLTF), a one-sided scan "
+        help="part file: a mesh (STL, OBJ, PLY, OFF, GLB, GLTF), a STEP file, a one-sided scan "
         "(PLY without faces, PCD, XYZ, PTS, NPY) or a plugin's format",
     )
     p.add_argument(
@@ -60,8 +57,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         required=True,
         help="gripper file (repeat for several; the best is selected)",
     )
-    p.add_argument("--out", "-o", metavar="FILE.json", help="write all grasps as JSON (atomically)")
-    add_projection_options(p, units_help="the part file's length unit (default mm)")
+    p.add_argument(
+        "--out",
+        "-o",
+        metavar="FILE.json",
+        help="write all grasps as JSON (atomically); - writes it to standard output, and the "
+        "table to standard error",
+    )
+    add_projection_options(
+        p, units_help="the part file's length unit (default: the unit a STEP file declares, else mm)"
+    )
     p.add_argument(
         "--source",
         metavar="NAME",
@@ -76,53 +81,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=_key_value,
         help="option for the geometry source, e.g. sensor=-z for a scan (repeatable)",
     )
-    p.add_argument(
-        "--grid",
-        type=_grid,
-        default=(10.0, 10.0),
-        metavar="MM|WxH",
-        help="grasp grid cell in mm (default 10)",
-    )
-    p.add_argument(
-        "--pick-tolerance",
-        type=float,
-        default=0.0025,
-        metavar="FRACTION",
-        help=(
-            "a cell's grasp is the middle of its candidates within this fraction of the "
-            "largest possible H_c of the cell's best (default 0.0025; 0: the best pixel)"
-        ),
-    )
-    add_heatmap_options(p)
-    p.add_argument("--max-grasps", type=int, metavar="N", help="keep at most N grasps per gripper")
-    p.add_argument(
-        "--angle-step",
-        type=float,
-        metavar="DEG",
-        help="step between gripper orientations (default: the gripper's own angle_step, else 15)",
-    )
-    p.add_argument(
-        "--density",
-        type=float,
-        default=7.85,
-        metavar="G_CM3",
-        help="part material density for its mass (default 7.85, steel)",
-    )
-    add_mass_option(p)
-    p.add_argument(
-        "--accel",
-        type=float,
-        default=0.0,
-        metavar="M_S2",
-        help="robot acceleration added to gravity in the safety factor (default 0)",
-    )
-    p.add_argument(
-        "--min-safety",
-        type=float,
-        default=2.0,
-        metavar="F",
-        help="grasps with holding force / load below F are flagged and ranked last (default 2)",
-    )
+    add_grasp_options(p)
+    add_motion_options(p)
     p.add_argument(
         "--show", type=int, default=10, metavar="N", help="grasps shown in the table (default 10)"
     )
@@ -133,6 +93,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--rrd",
         metavar="FILE.rrd",
         help="write a recording file (atomically); open it with `rerun FILE.rrd`",
+    )
+    rec.add_argument(
+        "--rrd-grasps",
+        type=int,
+        default=20,
+        metavar="N",
+        help="grasps per gripper drawn in full in 3-D (axes, approach, footprint); the "
+        "others are points coloured by score (default 20)",
     )
     rec.add_argument(
         "--spawn", action="store_true", help="start a local Rerun viewer and stream to it"
@@ -153,84 +121,80 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .._files import STDOUT, Outputs
+    from ..document import dumps, result_to_dict
     from ..gripper import load_gripper
-    from ..io import check_writable, result_to_dict, write_json
+    from ..holding import check_mass_for_safety
     from ..part import load_part
     from ..pipeline import generate_grasps
-    from ..settings import Settings, Weights
 
-    weights = Weights.parse(args.weights) if args.weights else Weights()
-    if args.max_grasps is not None and args.max_grasps < 1:
-        raise InvalidInputError(f"--max-grasps must be >= 1, got {args.max_grasps}")
-    settings = Settings(
-        pixel_size_mm=args.pixel_size,
-        grid_mm=args.grid,
-        pick_tolerance=args.pick_tolerance,
-        weights=weights,
-        views=args.views,
-        min_view_fraction=args.min_view_fraction,
-        cog=args.cog,
-        smoothness=args.smoothness,
-        max_grasps=args.max_grasps,
-        angle_step_deg=args.angle_step,
-        density_g_cm3=args.density,
-        mass_kg=args.mass,
-        accel_m_s2=args.accel,
-        min_safety=args.min_safety,
-    )
-    if args.out:
-        check_writable(args.out)
-    if args.rrd:
-        check_writable(args.rrd)
-    if args.connect:
-        from ..recording import check_viewer_url
-
-        check_viewer_url(args.connect)
-    if args.report:
-        from ..report import check_report_dir
-
-        check_report_dir(args.report)
-    grippers = [load_gripper(g) for g in args.gripper]
+    settings = settings_from_args(args)
+    grippers = grippers_with_motion([load_gripper(g) for g in args.gripper], args)
     names = [g.name for g in grippers]
     if len(set(names)) != len(names):
         raise InvalidInputError(
             f"two grippers share a name ({', '.join(names)}); names must be unique"
         )
-    options = dict(args.source_option)
-    if len(options) != len(args.source_option):
-        raise InvalidInputError("--source-option: a key is given twice")
-    part = load_part(
-        args.part,
-        units=args.units,
-        source=args.source,
-        pixel_size_mm=settings.pixel_size_mm,
-        options=options,
-    )
-    if args.rrd or args.spawn or args.connect:
-        from ..recording import open_recording
+    to_stdout = args.out == STDOUT
+    inputs = [args.part, *(f for g in grippers for f in g.files)]
+    # One set of outputs: all checked before any work, written together at the end.
+    with Outputs(inputs=inputs) as outputs:
+        out = outputs.file(args.out, "--out") if args.out and not to_stdout else None
+        rrd = outputs.file(args.rrd, "--rrd") if args.rrd else None
+        if args.connect:
+            from ..recording import check_viewer_url
 
-        with open_recording(args.rrd, spawn=args.spawn, connect=args.connect) as rec:
-            result = generate_grasps(part, grippers, settings, recording=rec)
-    else:
-        result = generate_grasps(part, grippers, settings)
-    document = result_to_dict(result)
-    pictures = {}
-    if args.report:
-        from ..report import report_pngs
-
-        pictures = report_pngs(result)  # drawn before anything is written
-    if args.out:
-        write_json(args.out, document)
-    if args.report:
-        from ..report import write_report
-
-        write_report(args.report, pictures)
-    if not args.quiet:
-        print_summary(document, show=args.show, out=args.out)
-        if args.rrd:
-            print(f"wrote {args.rrd}; look at every step with: {_viewer()} {args.rrd}")
+            check_viewer_url(args.connect)
+        report = None
         if args.report:
-            print(f"wrote {len(pictures)} PNGs to {args.report}")
+            from ..figures import is_report_file, require_matplotlib
+
+            require_matplotlib()
+            report = outputs.folder(args.report, "--report", replaceable=is_report_file)
+        options = dict(args.source_option)
+        if len(options) != len(args.source_option):
+            raise InvalidInputError("--source-option: a key is given twice")
+        part = load_part(
+            args.part,
+            units=args.units,
+            source=args.source,
+            pixel_size_mm=settings.pixel_size_mm,
+            options=options,
+            body=args.body,
+        )
+        check_mass_for_safety(part, settings, min_safety=args.min_safety)
+        if rrd is not None or args.spawn or args.connect:
+            from ..recording import log_result, open_recording
+
+            # Opened before the work, so that a viewer that cannot start fails fast.
+            with open_recording(outputs, rrd, spawn=args.spawn, connect=args.connect) as rec:
+                result = generate_grasps(part, grippers, settings)
+                t0 = time.perf_counter()
+                log_result(result, rec, detailed_grasps=args.rrd_grasps)
+            _log.info("recording: logged and closed in %.3f s", time.perf_counter() - t0)
+        else:
+            result = generate_grasps(part, grippers, settings)
+        document = result_to_dict(result)  # once, for the file and the summary
+        pictures = {}
+        if report is not None:
+            from ..figures import report_pngs
+
+            pictures = report_pngs(result)
+            outputs.stage_folder(report, pictures)
+        text = dumps(document)  # = document_bytes(result)
+        if out is not None:
+            outputs.stage(out, text.encode("utf-8"))
+        outputs.commit()
+    if to_stdout:
+        sys.stdout.write(text)  # the JSON alone: the summary goes to stderr
+        sys.stdout.flush()
+    if not args.quiet:
+        say = sys.stderr if to_stdout else sys.stdout
+        print_summary(document, show=args.show, out=None if to_stdout else args.out, file=say)
+        if args.rrd:
+            print(f"wrote {args.rrd}; look at every step with: {_viewer()} {args.rrd}", file=say)
+        if args.report:
+            print(f"wrote {len(pictures)} PNGs to {args.report}", file=say)
     return 0
 
 
@@ -263,15 +227,18 @@ def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
     say(
         f"views kept: {', '.join(kept)}" + (f"; discarded: {', '.join(dropped)}" if dropped else "")
     )
-    say(f"part mass {part['mass_kg']:.3f} kg, weight {part['weight_n']:.2f} N")
+    if part["mass_kg"] is None:
+        say("part mass unknown (open mesh): no safety factors; give --mass KG")
+    else:
+        say(f"part mass {part['mass_kg']:.3f} kg, weight {part['weight_n']:.2f} N")
     say("grippers (selection score = max of w_og*H_og + w_ow*H_ow):")
     for g in doc["grippers"]:
         mark = "*" if g["name"] == doc["selected_gripper"] else " "
-        holding = sum(x["holds"] for x in g["grasps"])
+        holding = _count_holds(g["grasps"])
         note = f"  - {g['note']}" if g.get("note") else ""
         say(
             f"  {mark} {g['name']:<16} {g['selection_score']:8.4f}  {len(g['grasps']):4d} grasps,"
-            f" {holding} hold{note}"
+            f" {holding}{note}"
         )
     best = doc["grippers"][0]
     say(f"selected: {best['name']}")
@@ -280,19 +247,45 @@ def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
     else:
         say(
             f"{'rank':>4}  {'score':>6}  {'view':<4}  {'position (' + u + ')':<30}  {'approach':<20}"
-            f"  {'angle':>5}  {'overlap':>7}  {'pads on':>7}  {'safety':>6}  holds"
+            f"  {'angle':>5}  {'overlap':>7}  {'sealed':>6}  {'safety':>6}  {'peel':>6}  holds"
         )
         for g in best["grasps"][:show]:
             pos = "(" + ", ".join(f"{x:8.3f}" for x in g["position"]) + ")"
             app = "(" + ", ".join(f"{x:5.2f}" for x in g["approach"]) + ")"
-            pads = f"{sum(p['on'] for p in g['pads'])}/{len(g['pads'])}"
+            pads = _sealed_text(g["pads"])
             say(
                 f"{g['rank']:4d}  {g['score']:6.3f}  {g['view']:<4}  {pos:<30}  {app:<20}"
-                f"  {g['angle_deg']:5.0f}  {g['overlap_gripper']:7.3f}  {pads:>7}"
-                f"  {g['safety_factor']:6.2f}  {'yes' if g['holds'] else 'NO'}"
+                f"  {g['angle_deg']:5.0f}  {g['overlap_gripper']:7.3f}  {pads:>6}"
+                f"  {_number(g['safety_factor']):>6}  {_number(g['peel_safety']):>6}"
+                f"  {_yes_no(g['holds'])}"
             )
         more = len(best["grasps"]) - show
         if more > 0:
             say(f"  … {more} more" + (f" in {out}" if out else " (use --out FILE.json)"))
     if out:
         say(f"wrote {out}")
+
+
+def _number(value: float | None) -> str:
+    """A safety factor in the table: two decimals, "–" when unknown (no mass)."""
+    return "–" if value is None else f"{value:.2f}"
+
+
+def _yes_no(holds: bool | None) -> str:
+    return "–" if holds is None else "yes" if holds else "NO"
+
+
+def _sealed_text(pads: list[dict]) -> str:
+    """Pads that seal, of the switched-on ones ("1/1"); a magnet's pads on ("on 1/1")."""
+    on = [p for p in pads if p["on"]]
+    if pads and pads[0]["sealed"] is None:
+        return f"on {len(on)}/{len(pads)}"
+    return f"{sum(bool(p['sealed']) for p in pads)}/{len(pads)}"
+
+
+def _count_holds(grasps: list[dict]) -> str:
+    """How many grasps hold, in words ("963 hold", "holding unknown")."""
+    known = [g["holds"] for g in grasps if g["holds"] is not None]
+    if len(known) < len(grasps):
+        return f"{sum(known)} hold, {len(grasps) - len(known)} unknown (no mass)"
+    return f"{sum(known)} hold"

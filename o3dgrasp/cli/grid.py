@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from ._lab import add_geometry_options, settings_from
@@ -55,29 +54,46 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .. import _checks
+    from .._files import Outputs
+    from ..errors import InvalidInputError
+    from ..figures import require_matplotlib
+
+    _checks.positive("--spacing", args.spacing)
+    settings = settings_from(args)
+    with Outputs(inputs=[args.part, args.gripper]) as outputs:
+        out = outputs.file(args.out, "--out")
+        png = Path(args.png) if args.png else out.with_suffix(".png")
+        if png.resolve() == out.resolve():
+            raise InvalidInputError(
+                f"{png}: the picture would overwrite the CSV; give another --png"
+            )
+        png = outputs.file(png, "--png")
+        require_matplotlib()
+        message = _grid(args, settings=settings, outputs=outputs, csv_path=out, png_path=png)
+        outputs.commit()
+    if not args.quiet:
+        print(message)
+        print(f"wrote {out} and {png}")
+    return 0
+
+
+def _grid(args: argparse.Namespace, *, settings, outputs, csv_path: Path, png_path: Path) -> str:
+    """Place the grid, stage its CSV and picture; the summary line to print."""
     from .. import heatmaps as hm
     from .. import lab
     from ..errors import InvalidInputError
+    from ..figures import grid_png
     from ..gripper import load_gripper
-    from ..io import check_writable, write_atomic
     from ..part import load_part
     from ..projection import project_part
-    from ..report import grid_png, require_matplotlib
 
-    if not (math.isfinite(args.spacing) and args.spacing > 0):
-        raise InvalidInputError(f"--spacing must be > 0, got {args.spacing:g}")
-    settings = settings_from(args)
-    out = check_writable(args.out)
-    png = check_writable(args.png or out.with_suffix(".png"))
-    if png.resolve() == out.resolve():
-        raise InvalidInputError(f"{png}: the picture would overwrite the CSV; give another --png")
-    require_matplotlib()
     gripper = load_gripper(args.gripper)
-    part = load_part(args.part, units=args.units)
+    part = load_part(args.part, units=args.units, body=args.body)
     views = project_part(
         part,
         pixel_size_mm=settings.pixel_size_mm,
-        views=settings.views,
+        view_axes=settings.view_axes,
         min_view_fraction=settings.min_view_fraction,
     )
     view = next(v for v in views if v.name == args.view)
@@ -103,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
             f"{args.part}: no grid point at {args.spacing:g} {part.units} spacing lies on the "
             f"part in view {args.view}; try a smaller --spacing"
         )
-    text = lab.grid_csv(grid, mm_per_unit=part.mm_per_unit)
+    outputs.stage(csv_path, lab.grid_csv(grid, mm_per_unit=part.mm_per_unit).encode("utf-8"))
     picture = grid_png(
         view,
         grid,
@@ -112,18 +128,10 @@ def run(args: argparse.Namespace) -> int:
         units=part.units,
         mm_per_unit=part.mm_per_unit,
     )
-    write_atomic(out, text.encode("utf-8"))
-    write_atomic(png, picture)
-    if not args.quiet:
-        note = (
-            f"; {grid.skipped} left out where {gripper.name} would collide" if grid.skipped else ""
-        )
-        kept = (
-            "" if view.kept else f" (note: view {view.name} is discarded by grasp: {view.reason})"
-        )
-        print(
-            f"{len(grid)} points, {args.spacing:g} {part.units} apart, in view {view.name} of "
-            f"{args.part}{note}{kept}"
-        )
-        print(f"wrote {out} and {png}")
-    return 0
+    outputs.stage(png_path, picture)
+    note = f"; {grid.skipped} left out where {gripper.name} would collide" if grid.skipped else ""
+    kept = "" if view.kept else f" (note: view {view.name} is discarded by grasp: {view.reason})"
+    return (
+        f"{len(grid)} points, {args.spacing:g} {part.units} apart, in view {view.name} of "
+        f"{args.part}{note}{kept}"
+    )

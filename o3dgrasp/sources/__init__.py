@@ -3,7 +3,7 @@
 A *source* reads one family of files (CAD meshes, point-cloud scans, a site's own format)
 and returns the part's :class:`Geometry`: a triangle mesh in the object frame, in the
 units it declares.  Sources are registered in the entry-point group
-``o3dgrasp.sources``; o3dgrasp's own ``mesh`` and ``pointcloud`` sources are registered
+``o3dgrasp.sources``; o3dgrasp's own ``mesh``, ``pointcloud`` and ``step`` sources are registered
 there exactly as a third party's would be (see docs/plugins.md)::
 
     [project.entry-points."o3dgrasp.sources"]
@@ -55,12 +55,13 @@ logger = logging.getLogger(__name__)
 
 ENTRY_POINT_GROUP = "o3dgrasp.sources"
 
-#: o3dgrasp's own sources, exactly as pyproject.toml registers them.  Used only when the
-#: installed metadata lacks them (running from a source tree, or an install older than
-#: the entry points), so that a stale install never loses the mesh reader.
+#: o3dgrasp's own sources, exactly as pyproject.toml registers them.  Each is used only
+#: when the installed metadata lacks it (running from a source tree, or an install older
+#: than its entry point), so that a stale install never loses a reader.
 BUILTIN_SOURCES: dict[str, str] = {
     "mesh": "o3dgrasp.sources.mesh:MeshSource",
     "pointcloud": "o3dgrasp.sources.pointcloud:PointCloudSource",
+    "step": "o3dgrasp.sources.step:StepSource",
 }
 _OWN_DISTRIBUTION = "o3dgrasp"
 
@@ -71,8 +72,10 @@ class LoadOptions:
 
     Attributes
     ----------
-    units : str
-        The length unit the caller says the file is in (``mm``, ``m`` or ``in``).
+    units : str or None
+        The length unit the caller says the file is in (``mm``, ``m`` or ``in``); None
+        when the caller said nothing: a source whose files declare their unit (STEP) uses
+        the declaration, every other source millimetres.
     pixel_size_mm : float
         The projection pixel size the part will be used at; a source that samples
         (a point cloud) resolves the surface at this size.
@@ -81,7 +84,7 @@ class LoadOptions:
         it does not know.
     """
 
-    units: str = "mm"
+    units: str | None = None
     pixel_size_mm: float = 1.0
     params: Mapping[str, Any] = field(default_factory=dict)
 
@@ -100,13 +103,21 @@ class Geometry:
     triangles : (M, 3) int64
         Indices into ``vertices``.
     units : str
-        The length unit of ``vertices`` (normally ``LoadOptions.units``).
+        The length unit of ``vertices`` (normally ``LoadOptions.units``, mm when that is
+        None; a STEP file's declared unit).
     seen_from : (3,) float64 or None
         For a one-sided scan: unit vector, object frame, from the part towards the
         sensor.  Only the view facing it is then used (the others show surfaces the
         scan never saw).  None for geometry that is complete on every side.
     summary : str
         One line for the log (``-v``), e.g. how many points a scan had.
+    bodies : tuple of (str, (K,) int64)
+        Named parts the file holds (a STEP assembly's parts): each name with the rows of
+        ``triangles`` that make it. Empty: the mesh is split into its connected bodies
+        (:mod:`o3dgrasp.bodies`).
+    plane_normals : (M, 3) float64 or None
+        For triangles on a planar CAD face, the face's exact outward unit normal; NaN rows
+        for the others (curved faces). None when the source knows no faces.
     """
 
     vertices: Any
@@ -114,6 +125,8 @@ class Geometry:
     units: str = "mm"
     seen_from: Any = None
     summary: str = ""
+    bodies: tuple = ()
+    plane_normals: Any = None
 
 
 @runtime_checkable
@@ -177,9 +190,10 @@ def installed_sources() -> tuple[SourceEntry, ...]:
         label = f"{dist.name} {dist.version}" if dist is not None else "?"
         found.append((ep.name, ep.value, label, ep))
     own = {name for name, _, label, _ in found if label.split(" ")[0] == _OWN_DISTRIBUTION}
-    if not own:
-        # Running from a source tree or an install that predates the entry points.
-        for name, target in BUILTIN_SOURCES.items():
+    # Running from a source tree, or an install that predates some of the entry points
+    # (an editable install made before the step source was added).
+    for name, target in BUILTIN_SOURCES.items():
+        if name not in own:
             found.append((name, target, f"{_OWN_DISTRIBUTION} (built in)", None))
 
     def is_own(label: str) -> bool:
@@ -199,11 +213,11 @@ def installed_sources() -> tuple[SourceEntry, ...]:
             entries.append(SourceEntry(name, target, label, None, error))
         else:
             loaded.add(name)
-            entries.append(_load_entry(name, target, label, ep))
+            entries.append(_load_entry(name, target, label=label, ep=ep))
     return tuple(entries)
 
 
-def _load_entry(name: str, target: str, label: str, ep) -> SourceEntry:
+def _load_entry(name: str, target: str, *, label: str, ep) -> SourceEntry:
     try:
         obj = ep.load() if ep is not None else _load_target(target)
         if isinstance(obj, type):

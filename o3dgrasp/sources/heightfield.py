@@ -3,22 +3,16 @@
 The points are binned into a square grid in the scan's own plane (normal to its dominant
 surface normal, the *height axis*, which points towards the sensor), with the grid's
 axes along the sides of the points' minimum-area rectangle and centred on it, so the
-grid is fixed to the part and moves with it.  Each cell on the part becomes one quad
-(two triangles); nothing is built over the other cells, so the part's holes stay open.
+grid is fixed to the part and moves with it (:mod:`o3dgrasp.sources._grid`).  Each cell
+on the part becomes one quad (two triangles); nothing is built over the other cells, so
+the part's holes stay open.
 
 * Outline: where the point density, smoothed with a Gaussian of 1.5 point spacings,
   reaches half the density inside the part.  That is where a straight edge lies, so the
   outline has no bias; sampling dropouts narrower than two spacings are filled, stray
   pieces smaller than 1 % of the part dropped.
-* Levels: the median of each cell's points.  Surfaces are the cells joined without a
-  step (neighbouring medians closer than the step threshold); cells without points
-  take the level of the points nearest to them, and one-cell notches in a step are
-  straightened, so ribs and flanges keep sharp, straight edges.  A cell beside a step
-  takes the upper level when the step, placed from the points around the cell, leaves
-  two of its quarter points on it: as the projection decides a CAD pixel.
-* Heights and slopes: a least-squares plane through the points of each cell's own
-  surface in a window around it, sized to keep the noise tilt of a quad (a grasp's
-  approach) near half a degree.
+* Levels, heights and slopes: each cell's level, its surface and the plane through its
+  points (:mod:`o3dgrasp.sources._levels`).
 * Quads: each cell's quad lies in its plane, so a ray through the pixel centre gets the
   same height and normal whichever of its two triangles it hits.  Across a step a
   vertical wall joins the two cells' edges.  The sensor never saw the walls; they keep
@@ -35,6 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._grid import Grid, Points, lay_grid
+from ._levels import Surfaces, fit_surfaces
+
 __all__ = ["HeightField", "heightfield_mesh"]
 
 # Standard deviation of the Gaussian the point density is smoothed with, in point
@@ -43,27 +40,10 @@ __all__ = ["HeightField", "heightfield_mesh"]
 _DENSITY_SPACINGS = 1.5
 # Enclosed gaps narrower than this many spacings are sampling dropouts, not holes.
 _PINHOLE_SPACINGS = 2.0
-# The plane-fit window is sized so that noise tilts a cell's quad by about this much...
-_TILT_DEG = 0.5
-# ... but never wider than this (a wider window flattens real curvature).
-_MAX_WINDOW_MM = 25.0
-# Prior spread of a surface's slope about the scan's plane, for the plane fit.
-_PRIOR_SLOPE_DEG = 1.0
-# Cells of an extent this fraction of a cell over a whole number are dropped.
-_EXTENT_TOLERANCE = 0.25
 # A point with no other this many spacings around it is isolated.
 _ISOLATION_SPACINGS = 1.5
 # Pieces smaller than this fraction of the largest are stray points, not part.
 _MIN_PIECE_FRACTION = 0.01
-# A cell without points takes the median height of this many nearest points (odd).
-_GAP_NEIGHBOURS = 7
-# Surfaces (cells joined without a step) smaller than this are spikes of stray points.
-_MIN_SURFACE_CELLS = 9
-# A step beside a cell is placed from this many points nearest the cell's centre...
-_STEP_NEIGHBOURS = 32
-# ... along the best of the directions this many degrees apart, this many cells at a time.
-_STEP_ANGLE_DEG = 2.0
-_STEP_CHUNK = 512
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,15 +76,6 @@ class HeightField:
     noise_mm: float
 
 
-@dataclass(frozen=True, slots=True)
-class _Grid:
-    a0: float
-    b0: float
-    shape: tuple[int, int]
-    cell_mm: float
-    pad: int
-
-
 def heightfield_mesh(
     points_mm: np.ndarray, height_axis: np.ndarray, *, cell_mm: float, spacing_mm: float
 ) -> HeightField:
@@ -126,7 +97,7 @@ def heightfield_mesh(
     -------
     HeightField
     """
-    from ..frames import _min_area_rectangle_axis
+    from ..frames import min_area_rectangle_axis
 
     p = np.asarray(points_mm, dtype=np.float64)
     h = np.asarray(height_axis, dtype=np.float64)
@@ -140,12 +111,12 @@ def heightfield_mesh(
     # Pass 1 finds the part (its pieces, without stray points); pass 2 lays the grid on
     # the rectangle of the points inside the part, so a stray point beside an edge can
     # never move the grid, while every point near the part still counts for the density.
-    u = _min_area_rectangle_axis(p, h)
+    u = min_area_rectangle_axis(p, h)
     v = np.cross(h, u)
     a, b = p @ u, p @ v
-    grid = _grid(a, b, s, pad)
-    rows, cols = _cells(a, b, grid)
-    count = _counts(rows, cols, grid)
+    grid = lay_grid(a, b, s, pad=pad)
+    rows, cols = grid.cells(a, b)
+    count = grid.counts(rows, cols)
     part = _occupancy(count, blur_cells, pinhole_cells)
     # Inside the outline: on the part, where the density at the point itself (not just at
     # its cell's centre) reaches half the part's.
@@ -156,49 +127,26 @@ def heightfield_mesh(
     dropped = int(np.count_nonzero(~near))
 
     outline = np.flatnonzero(core)[_outline_points(p[core], h, d)]
-    u = _min_area_rectangle_axis(p[outline], h)
+    u = min_area_rectangle_axis(p[outline], h)
     v = np.cross(h, u)
-    grid = _grid(p[outline] @ u, p[outline] @ v, s, pad)
+    grid = lay_grid(p[outline] @ u, p[outline] @ v, s, pad=pad)
     p = p[near]
-    a, b, z = p @ u, p @ v, p @ h
-    rows, cols = _cells(a, b, grid)
-    lin = rows * grid.shape[1] + cols
-    count = _counts(rows, cols, grid)
-    median = _cell_medians(lin, z, count)
+    points = Points(p @ u, p @ v, p @ h)
+    count = grid.counts(*grid.cells(points.a, points.b))
     rectangle = np.zeros(grid.shape, bool)
     rectangle[pad:-pad, pad:-pad] = True
     occupied = _occupancy(count, blur_cells, pinhole_cells, inside=rectangle)
-
-    noise = _median_noise(median)
-    step = 4.0 * math.sqrt(2.0) * noise + s
-    filled = occupied & (count == 0)
-    median = np.where(occupied, _fill_gaps(median, filled, a, b, z, grid), np.nan)
-    labels = _surfaces(median, step)
-    median, labels = _drop_specks(median, labels, step, pad)
-    median, labels = _straighten_steps(median, labels, step)
-    median, labels = _place_steps(median, labels, a, b, z, grid, step)
-    median, labels = _straighten_steps(median, labels, step)
-    # A cell across a step holds points of both levels: only those of its (final) level
-    # count towards heights, so the level below never drags the one above down.
-    level = np.abs(z - median.reshape(-1)[lin]) < step
-    inliers = np.bincount(lin[level], minlength=count.size).reshape(grid.shape)
-    total = np.bincount(lin[level], z[level], minlength=count.size).reshape(grid.shape)
-    # Fit planes over a window wide enough that the noise tilts them (a quad's normal is
-    # a grasp's approach) by about _TILT_DEG: a plane fitted to the N = (L / d)**2 points
-    # of an L x L window with noise sigma has a slope error of sigma * sqrt(12 / N) / L.
-    point_noise = noise * math.sqrt(max(float(np.median(count[count > 0])), 1.0))
-    tilt = math.tan(math.radians(_TILT_DEG))
-    side_mm = math.sqrt(point_noise * d * math.sqrt(12.0) / tilt)
-    side = 2 * round(min(max(side_mm, 3.0 * s), _MAX_WINDOW_MM) / s / 2.0) + 1
-    # Slopes are a priori within a few degrees of the scan's plane (it is the plane of
-    # most normals): a Gaussian prior of _PRIOR_SLOPE_DEG is a ridge of noise² / prior².
-    ridge = (point_noise / (s * math.tan(math.radians(_PRIOR_SLOPE_DEG)))) ** 2
-    height, slope_a, slope_b = _plane_fit(inliers, total, labels, max(side, 3), ridge)
-    height = np.where(np.isfinite(height), height, median)
-    vertices_abz, triangles = _mesh(height, slope_a, slope_b, labels, grid)
+    surfaces = fit_surfaces(points, grid, occupied=occupied, spacing_mm=d)
+    vertices_abz, triangles = _mesh(surfaces, grid)
     vertices = vertices_abz[:, :1] * u + vertices_abz[:, 1:2] * v + vertices_abz[:, 2:3] * h
     return HeightField(
-        vertices, triangles, int(occupied.sum()), int(filled.sum()), dropped, step, noise
+        vertices,
+        triangles,
+        int(occupied.sum()),
+        int(surfaces.filled.sum()),
+        dropped,
+        surfaces.step_mm,
+        surfaces.noise_mm,
     )
 
 
@@ -245,32 +193,6 @@ def _outline_points(p: np.ndarray, h: np.ndarray, spacing: float) -> np.ndarray:
         if not stray:
             return hull
         keep[stray] = False
-
-
-def _grid(a: np.ndarray, b: np.ndarray, s: float, pad: int) -> _Grid:
-    """Cells of *s* over the points' rectangle, centred on it (so the cells do not depend
-    on the signs of the axes), with *pad* cells of margin on every side."""
-    shape, starts = [], []
-    for coord in (a, b):
-        lo, hi = float(coord.min()), float(coord.max())
-        # A hair over whole cells is a tilt or rounding, not another cell: it would put
-        # the part's edges (and its steps on whole millimetres) on cell centres.
-        n = max(1, math.ceil((hi - lo) / s - _EXTENT_TOLERANCE))
-        starts.append(0.5 * (lo + hi) - 0.5 * n * s - pad * s)
-        shape.append(n + 2 * pad)
-    return _Grid(starts[0], starts[1], (shape[0], shape[1]), s, pad)
-
-
-def _cells(a: np.ndarray, b: np.ndarray, grid: _Grid) -> tuple[np.ndarray, np.ndarray]:
-    """Each point's cell; points beyond the grid's margin go to its outermost cells."""
-    rows = np.floor((a - grid.a0) / grid.cell_mm).astype(np.int64)
-    cols = np.floor((b - grid.b0) / grid.cell_mm).astype(np.int64)
-    return np.clip(rows, 0, grid.shape[0] - 1), np.clip(cols, 0, grid.shape[1] - 1)
-
-
-def _counts(rows: np.ndarray, cols: np.ndarray, grid: _Grid) -> np.ndarray:
-    lin = rows * grid.shape[1] + cols
-    return np.bincount(lin, minlength=grid.shape[0] * grid.shape[1]).reshape(grid.shape)
 
 
 def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
@@ -347,366 +269,20 @@ def _kept_pieces(occupied: np.ndarray) -> np.ndarray:
     return keep[labels]
 
 
-def _cell_medians(lin: np.ndarray, z: np.ndarray, count: np.ndarray) -> np.ndarray:
-    order = np.lexsort((z, lin))
-    zs = z[order]
-    flat = count.reshape(-1)
-    starts = np.cumsum(flat) - flat
-    has = flat > 0
-    # The lower median: always one point's height, never the mean of two levels.
-    median = np.full(flat.shape, np.nan)
-    median[has] = zs[(starts + (flat - 1) // 2)[has]]
-    return median.reshape(count.shape)
-
-
-def _median_noise(median: np.ndarray) -> float:
-    """Robust noise of the cell medians from differences between neighbouring cells."""
-    diffs = [np.diff(median, axis=0).reshape(-1), np.diff(median, axis=1).reshape(-1)]
-    d = np.abs(np.concatenate(diffs))
-    d = d[np.isfinite(d)]
-    return float(1.4826 * np.median(d) / math.sqrt(2.0)) if len(d) else 0.0
-
-
-def _fill_gaps(
-    median: np.ndarray,
-    gaps: np.ndarray,
-    a: np.ndarray,
-    b: np.ndarray,
-    z: np.ndarray,
-    grid: _Grid,
-) -> np.ndarray:
-    """Cells on the part without a point of their own take the median height of the
-    seven points nearest to their centre, then the median of their 3 x 3 cells.
-
-    Medians of actual heights: at a step the level with more points near the cell wins,
-    so a gap on a narrow surface (a rib's top, a flange's) joins that surface rather
-    than the wider one beside it, and no height between the two levels appears.
-    """
-    from scipy.spatial import cKDTree
-
-    out = median.copy()
-    rows, cols = np.nonzero(gaps)
-    if not len(rows):
-        return out
-    centres = np.stack(
-        [grid.a0 + (rows + 0.5) * grid.cell_mm, grid.b0 + (cols + 0.5) * grid.cell_mm], axis=1
-    )
-    k = min(_GAP_NEIGHBOURS, len(z))
-    _, nearest = cKDTree(np.stack([a, b], axis=1)).query(centres, k=k)
-    heights = np.sort(z[nearest.reshape(len(rows), k)], axis=1)
-    out[rows, cols] = heights[:, (k - 1) // 2]
-    # A sampling void beside a step can still tip the nearest points to the far level:
-    # then the cell's neighbours outvote it (the median of its 3 x 3 cells on the part).
-    padded = np.pad(out, 1, constant_values=np.nan)
-    around = np.lib.stride_tricks.sliding_window_view(padded, (3, 3))[rows, cols]
-    around = np.sort(around.reshape(len(rows), 9), axis=1)  # NaN last
-    have = np.isfinite(around).sum(axis=1)
-    index = np.arange(len(rows))
-    low = around[index, (have - 1) // 2]
-    high = around[index, have // 2]
-    own = out[rows, cols]
-    out[rows, cols] = np.where(np.abs(high - own) < np.abs(low - own), high, low)
-    return out
-
-
-def _fill_medians(median: np.ndarray, filled: np.ndarray, radius: int) -> np.ndarray:
-    """Cells without points take the median of their nearest neighbours' medians.
-
-    The window grows from 3 x 3 until it holds a median, so a gap in a narrow surface
-    (a flange's edge, a rib's top) is filled from that surface, not from the wider one
-    beside it.  Cells with no median within *radius* stay NaN.
-    """
-    out = median.copy()
-    todo = filled.copy()
-    for r in range(1, radius + 1):
-        if not todo.any():
-            break
-        k = 2 * r + 1
-        padded = np.pad(median, r, constant_values=np.nan)
-        windows = np.lib.stride_tricks.sliding_window_view(padded, (k, k))
-        rows, cols = np.nonzero(todo)
-        around = np.sort(windows[rows, cols].reshape(len(rows), -1), axis=1)  # NaN last
-        have = np.isfinite(around).sum(axis=1)
-        found = have > 0
-        # The lower median: one neighbour's height, never the mean of two levels, which
-        # would bridge a step and merge the surfaces on either side.
-        values = around[np.arange(len(rows)), np.maximum(have - 1, 0) // 2]
-        out[rows[found], cols[found]] = values[found]
-        todo[rows[found], cols[found]] = False
-    return out
-
-
-def _surfaces(median: np.ndarray, step: float) -> np.ndarray:
-    """Label the cells of each continuous surface: neighbours whose medians differ by < step.
-
-    Returns labels (H, W) int64, -1 off the part.
-    """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    ids = np.arange(median.size).reshape(median.shape)
-    down = np.abs(median[:-1] - median[1:]) < step  # False where either is NaN
-    right = np.abs(median[:, :-1] - median[:, 1:]) < step
-    ia = np.concatenate([ids[:-1][down], ids[:, :-1][right]])
-    ib = np.concatenate([ids[1:][down], ids[:, 1:][right]])
-    graph = coo_matrix((np.ones(len(ia), np.int8), (ia, ib)), shape=(median.size, median.size))
-    _, labels = connected_components(graph, directed=False)
-    return np.where(np.isfinite(median), labels.reshape(median.shape), -1)
-
-
-def _drop_specks(
-    median: np.ndarray, labels: np.ndarray, step: float, radius: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Surfaces of fewer than _MIN_SURFACE_CELLS cells are spikes or pits of stray points:
-    their cells take their neighbours' median height."""
-    sizes = np.bincount(labels[labels >= 0])
-    speck = (labels >= 0) & (sizes[np.maximum(labels, 0)] < _MIN_SURFACE_CELLS)
-    if not speck.any() or speck.sum() == (labels >= 0).sum():
-        return median, labels
-    refilled = _fill_medians(np.where(speck, np.nan, median), speck, radius)
-    refilled = np.where(speck & np.isnan(refilled), median, refilled)
-    return refilled, _surfaces(refilled, step)
-
-
-def _straighten_steps(
-    median: np.ndarray, labels: np.ndarray, step: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """A cell whose two neighbours along a row (or a column) both lie on one other surface
-    joins that surface: a one-cell notch or bump in a step is sampling, not shape.
-
-    A step that crosses its cells off their edges (the grid is laid on the part's
-    outline, not on its bends) leaves cells of mixed points whose level flips from one
-    to the next; every flip would add two short walls, which weigh on the centre of
-    gravity like a real bend.
-    """
-    out = median.copy()
-    flip = np.zeros(labels.shape, bool)
-    target = np.full(median.shape, np.nan)
-    for axis in (0, 1):
-        before, ok_before = _shifted(median, labels, axis, -1, same=False)
-        after, ok_after = _shifted(median, labels, axis, 1, same=False)
-        lab_before = _shifted_labels(labels, axis, -1)
-        lab_after = _shifted_labels(labels, axis, 1)
-        notch = (
-            (labels >= 0)
-            & ok_before
-            & ok_after
-            & (lab_before == lab_after)
-            & (lab_before != labels)
-            & ~flip
-        )
-        target[notch] = 0.5 * (before[notch] + after[notch])
-        flip |= notch
-    if not flip.any():
-        return median, labels
-    out[flip] = target[flip]
-    return out, _surfaces(out, step)
-
-
-def _place_steps(
-    median: np.ndarray,
-    labels: np.ndarray,
-    a: np.ndarray,
-    b: np.ndarray,
-    z: np.ndarray,
-    grid: _Grid,
-    step: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Cells beside a step take the level that covers two of their four quarter points.
-
-    The projection gives a pixel crossed by a step the upper level when two of its
-    quarter points (+-1/4, +-1/4 of a pixel) see it (``projection._resolve_steps``); a
-    cell must do the same, but at about a point per cell its own points say little.  So
-    the step is placed from the points around it: the _STEP_NEIGHBOURS points nearest the
-    cell's centre are split by level into the two surfaces, the step is the widest gap
-    between the two groups over directions _STEP_ANGLE_DEG apart, and it lies midway
-    across that gap.  Where no straight line separates the groups (a corner, a curved
-    step, a rib narrower than the points' reach) or the cell borders more than one other
-    surface, the cell keeps its level.
-    """
-    from scipy.spatial import cKDTree
-
-    s = grid.cell_mm
-    other = np.full(labels.shape, -1)
-    ambiguous = np.zeros(labels.shape, bool)
-    for axis in (0, 1):
-        for k in (-1, 1):
-            lab = _shifted_labels(labels, axis, k)
-            beside = (labels >= 0) & (lab >= 0) & (lab != labels)
-            ambiguous |= beside & (other >= 0) & (other != lab)
-            other = np.where(beside & (other < 0), lab, other)
-    rows, cols = np.nonzero((other >= 0) & ~ambiguous)
-    if not len(rows) or len(z) < _STEP_NEIGHBOURS:
-        return median, labels
-    # Each surface's level near the cell: the cell's own median, and the median of its
-    # first 4-neighbour on the other surface.
-    own = median[rows, cols]
-    near = np.full(len(rows), np.nan)
-    for axis in (0, 1):
-        for k in (-1, 1):
-            shifted = _shifted(median, labels, axis, k, same=False)[0][rows, cols]
-            lab = _shifted_labels(labels, axis, k)[rows, cols]
-            near = np.where(np.isnan(near) & (lab == other[rows, cols]), shifted, near)
-    centres = np.stack([grid.a0 + (rows + 0.5) * s, grid.b0 + (cols + 0.5) * s], axis=1)
-    _, nearest = cKDTree(np.stack([a, b], axis=1)).query(centres, k=_STEP_NEIGHBOURS)
-    pa, pb, pz = a[nearest], b[nearest], z[nearest]  # (n, k)
-    upper_level, lower_level = np.maximum(own, near), np.minimum(own, near)
-    up = np.abs(pz - upper_level[:, None]) < 0.5 * step
-    low = np.abs(pz - lower_level[:, None]) < 0.5 * step
-    ok = (up.sum(axis=1) >= 3) & (low.sum(axis=1) >= 3)
-    # The widest gap between the groups over the step's possible directions (its
-    # normal, from the lower group to the upper), in chunks that bound the memory.
-    angle = np.radians(np.arange(0.0, 360.0, _STEP_ANGLE_DEG))
-    na_all, nb_all = np.cos(angle), np.sin(angle)
-    best = np.zeros(len(rows), np.int64)
-    gap, edge = np.zeros(len(rows)), np.zeros(len(rows))
-    for c in range(0, len(rows), _STEP_CHUNK):
-        sl = slice(c, c + _STEP_CHUNK)
-        proj = pa[sl, None, :] * na_all[None, :, None] + pb[sl, None, :] * nb_all[None, :, None]
-        lowest_up = np.where(up[sl, None, :], proj, np.inf).min(axis=2)  # (n, directions)
-        highest_low = np.where(low[sl, None, :], proj, -np.inf).max(axis=2)
-        widest = np.argmax(lowest_up - highest_low, axis=1)
-        at = np.arange(len(widest))
-        best[sl] = widest
-        gap[sl] = (lowest_up - highest_low)[at, widest]
-        edge[sl] = 0.5 * (lowest_up[at, widest] + highest_low[at, widest])
-    ok &= gap > 0  # the two groups lie apart across a straight line
-    na, nb = na_all[best], nb_all[best]
-    quarters = np.array([(-1, -1), (1, -1), (-1, 1), (1, 1)], np.float64) * 0.25 * s
-    qa = centres[:, :1] + quarters[None, :, 0]
-    qb = centres[:, 1:] + quarters[None, :, 1]
-    upper_quarters = (qa * na[:, None] + qb * nb[:, None] >= edge[:, None]).sum(axis=1)
-    want_upper = upper_quarters >= 2
-    is_upper = own >= near
-    change = ok & (want_upper != is_upper)
-    if not change.any():
-        return median, labels
-    out = median.copy()
-    out[rows[change], cols[change]] = near[change]
-    return out, _surfaces(out, step)
-
-
-def _shifted(
-    values: np.ndarray, labels: np.ndarray, axis: int, k: int, *, same: bool = True
-) -> tuple[np.ndarray, np.ndarray]:
-    """values[i + k] along *axis*, and whether that cell is on the part (on the same
-    surface as cell i if *same*)."""
-    shifted = np.full(values.shape, np.nan)
-    lab = _shifted_labels(labels, axis, k)
-    n = values.shape[axis]
-    src = [slice(None)] * 2
-    dst = [slice(None)] * 2
-    if abs(k) < n:
-        src[axis] = slice(max(k, 0), n + min(k, 0))
-        dst[axis] = slice(max(-k, 0), n + min(-k, 0))
-        shifted[tuple(dst)] = values[tuple(src)]
-    ok = (lab >= 0) & ((lab == labels) if same else True)
-    return shifted, ok
-
-
-def _shifted_labels(labels: np.ndarray, axis: int, k: int) -> np.ndarray:
-    out = np.full(labels.shape, -1)
-    n = labels.shape[axis]
-    src = [slice(None)] * 2
-    dst = [slice(None)] * 2
-    if abs(k) < n:
-        src[axis] = slice(max(k, 0), n + min(k, 0))
-        dst[axis] = slice(max(-k, 0), n + min(-k, 0))
-        out[tuple(dst)] = labels[tuple(src)]
-    return out
-
-
-def _plane_fit(
-    count: np.ndarray, total: np.ndarray, labels: np.ndarray, size: int, ridge: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Least-squares plane through the points of each cell's surface in a window around it.
-
-    Every surface is fitted on its own, so a window never mixes a rib's top with the
-    sheet beside it; at a surface's edge the window is one-sided, which a plane (unlike
-    a mean) handles without bias on a slope.  Points count at their cell's centre.
-    *ridge* (points x cells²) pulls slopes towards the scan's plane where the points
-    say little about them: across a rib's top only a few cells wide, the noise alone
-    would tilt the plane by degrees.
-
-    Returns the plane's height at each cell's centre and its slopes along rows and
-    columns (height per cell); NaN off the part.
-    """
-    import cv2
-    from scipy import ndimage
-
-    height = np.full(count.shape, np.nan)
-    slope_r = np.zeros(count.shape)
-    slope_c = np.zeros(count.shape)
-    half = size // 2
-    rows, cols = count.shape
-    box = {"normalize": False, "borderType": cv2.BORDER_CONSTANT}
-    for label, where in enumerate(ndimage.find_objects(labels + 1)):
-        if where is None:
-            continue
-        r0, r1 = max(where[0].start - half, 0), min(where[0].stop + half, rows)
-        c0, c1 = max(where[1].start - half, 0), min(where[1].stop + half, cols)
-        inside = labels[r0:r1, c0:c1] == label
-        n = np.where(inside, count[r0:r1, c0:c1], 0).astype(np.float64)
-        t = np.where(inside, total[r0:r1, c0:c1], 0.0)
-        # Moments about each cell's own centre: with window sums S(f) of f * n, the sum of
-        # (i - i0) * n is S(i) - i0 * S(1), and so on.
-        i, j = np.mgrid[0 : r1 - r0, 0 : c1 - c0].astype(np.float64)
-        s = {
-            name: cv2.boxFilter(value, -1, (size, size), **box)
-            for name, value in {
-                "n": n,
-                "i": i * n,
-                "j": j * n,
-                "ii": i * i * n,
-                "jj": j * j * n,
-                "ij": i * j * n,
-                "z": t,
-                "iz": i * t,
-                "jz": j * t,
-            }.items()
-        }
-        si = s["i"] - i * s["n"]
-        sj = s["j"] - j * s["n"]
-        sii = s["ii"] - 2 * i * s["i"] + i * i * s["n"]
-        sjj = s["jj"] - 2 * j * s["j"] + j * j * s["n"]
-        sij = s["ij"] - i * s["j"] - j * s["i"] + i * j * s["n"]
-        siz = s["iz"] - i * s["z"]
-        sjz = s["jz"] - j * s["z"]
-        ok = inside & (s["n"] > 0.5)
-        damp = ridge + 1e-9 * s["n"][ok]
-        a = np.stack(
-            [
-                np.stack([s["n"][ok], si[ok], sj[ok]], -1),
-                np.stack([si[ok], sii[ok] + damp, sij[ok]], -1),
-                np.stack([sj[ok], sij[ok], sjj[ok] + damp], -1),
-            ],
-            -2,
-        )
-        rhs = np.stack([s["z"][ok], siz[ok], sjz[ok]], -1)
-        solution = np.linalg.solve(a, rhs[..., None])[..., 0]
-        sub_h, sub_r, sub_c = (x[r0:r1, c0:c1] for x in (height, slope_r, slope_c))
-        sub_h[ok], sub_r[ok], sub_c[ok] = solution[:, 0], solution[:, 1], solution[:, 2]
-    return height, slope_r, slope_c
-
-
-def _mesh(
-    height: np.ndarray,
-    slope_a: np.ndarray,
-    slope_b: np.ndarray,
-    labels: np.ndarray,
-    grid: _Grid,
-) -> tuple[np.ndarray, np.ndarray]:
+def _mesh(surfaces: Surfaces, grid: Grid) -> tuple[np.ndarray, np.ndarray]:
     """One planar quad per cell on the part, and walls at steps.
 
-    Each quad lies in its cell's fitted plane (:func:`_plane_fit`), so both triangles
-    share one normal: a ray
-    through the pixel centre, which lies on the quad's diagonal, gets the same height
-    and normal whichever triangle it hits.  Cells of one surface meet along their
-    edges up to the curvature (hundredths of a millimetre, invisible from the sensor's
-    side); across a step a vertical wall joins the two cells' edges.
+    Each quad lies in its cell's fitted plane (:func:`o3dgrasp.sources._levels.fit_surfaces`),
+    so both triangles share one normal: a ray through the pixel centre, which lies on the
+    quad's diagonal, gets the same height and normal whichever triangle it hits.  Cells of
+    one surface meet along their edges up to the curvature (hundredths of a millimetre,
+    invisible from the sensor's side); across a step a vertical wall joins the two cells'
+    edges.
 
     Returns vertices as (a, b, height) and triangles.
     """
+    height, slope_a, slope_b = surfaces.height, surfaces.slope_a, surfaces.slope_b
+    labels = surfaces.labels
     s = grid.cell_mm
     kept = np.isfinite(height)
     ci, cj = np.nonzero(kept)

@@ -11,9 +11,12 @@ Which side the sensor was on comes from the ``sensor`` option, else from the nor
 file carries, else the file's +z axis (a scanner looking down).  docs/plugins.md says
 why this design was chosen over surface reconstruction.
 
-Open3D reads PLY and PCD; the text formats (XYZ, PTS) are parsed with NumPy because
-Open3D's text readers skip bad lines silently and can return stale or uninitialised
-points (``.pts`` without its count line, a truncated ``.pcd``), see API-FACTS §3.
+Every format is parsed with NumPy, none by Open3D: the text formats (XYZ, PTS) because
+Open3D's text readers skip bad lines silently and can return stale points (``.pts``
+without its count line), see API-FACTS §3; PLY and PCD
+(:mod:`o3dgrasp.sources.headers`) because a fuzz test crashed Open3D's readers of both
+with a segmentation fault (tools/fuzz.py, docs/formats.md), and Open3D read a truncated
+PCD as uninitialised memory.
 """
 
 from __future__ import annotations
@@ -21,16 +24,17 @@ from __future__ import annotations
 import logging
 import math
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .._open3d import captured_native_output, import_open3d
+from .. import _checks
+from .._open3d import import_open3d
 from ..errors import InvalidInputError, SourceError
-from ..part import reject_non_finite
 from ..settings import UNITS_TO_MM, check_units
 from . import Geometry, LoadOptions
-from .headers import pcd_header, ply_elements
+from .headers import PcdError, PlyError, ply_elements, read_pcd, read_ply
 from .mesh import check_readable
 
 __all__ = ["CLOUD_SUFFIXES", "PointCloudSource", "points_to_geometry", "read_points"]
@@ -118,45 +122,51 @@ def read_points(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray | 
         return _read_npy(p), None
     if suffix in _TEXT_COLUMNS:
         return _read_text(p, suffix)
-    if suffix == ".ply":
-        elements = ply_elements(p)
-        if elements is None or "vertex" not in elements:
-            raise SourceError(f"{p}: cannot read a point cloud from this file (no PLY header)")
-        if elements.get("face"):
-            raise SourceError(
-                f"{p}: this PLY is a mesh ({elements['face']} faces), not a point cloud; "
-                "read it with the mesh source"
-            )
-        expected = elements["vertex"]
-    elif suffix == ".pcd":
-        expected = _check_pcd(p)
-    else:
+    with np.errstate(all="ignore"):  # a damaged file's NaN bit patterns
+        if suffix == ".ply":
+            return _read_ply(p)
+        if suffix == ".pcd":
+            return _read_pcd(p)
+    raise SourceError(
+        f"{p}: unsupported point-cloud format {p.suffix!r} "
+        f"(expected one of {', '.join(CLOUD_SUFFIXES)})"
+    )
+
+
+def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    try:
+        header, data = read_ply(p)
+    except PlyError as exc:
         raise SourceError(
-            f"{p}: unsupported point-cloud format {p.suffix!r} "
-            f"(expected one of {', '.join(CLOUD_SUFFIXES)})"
+            f"{p}: cannot read the point cloud (truncated or corrupt: {exc.reason})"
+        ) from None
+    vertex, face = header.element("vertex"), header.element("face")
+    if face is not None and face.count:
+        raise SourceError(
+            f"{p}: this PLY is a mesh ({face.count} faces), not a point cloud; "
+            "read it with the mesh source"
         )
-    if expected == 0:
+    if vertex is None or vertex.count == 0:
         raise SourceError(f"{p}: the point cloud is empty (0 points)")
-    o3d = import_open3d()
-    with captured_native_output() as messages:
-        cloud = o3d.io.read_point_cloud(
-            str(p), format="auto", remove_nan_points=False, remove_infinite_points=False
+    missing = [axis for axis in "xyz" if vertex.property(axis) is None]
+    if missing:
+        raise SourceError(
+            f"{p}: cannot read the point cloud: the vertices have no {', '.join(missing)} property"
         )
-    problems = [m for m in messages if "RPly" in m or "ERROR" in m or "WARNING" in m]
-    points = np.asarray(cloud.points, dtype=np.float64)
-    if problems or len(points) != expected:
-        detail = problems[0].replace("[Open3D WARNING]", "").replace("[Open3D ERROR]", "")
-        detail = detail.strip() if problems else f"read {len(points)} of {expected} points"
-        raise SourceError(f"{p}: cannot read the point cloud (truncated or corrupt: {detail})")
-    normals = np.asarray(cloud.normals, dtype=np.float64) if cloud.has_normals() else None
+    values = data["vertex"]
+    points = np.stack([values[a] for a in "xyz"], axis=1).astype(np.float64)
+    normals = None
+    if all(vertex.property(n) is not None for n in ("nx", "ny", "nz")):
+        normals = np.stack([values[n] for n in ("nx", "ny", "nz")], axis=1).astype(np.float64)
     return points, normals
 
 
 def _read_npy(p: Path) -> np.ndarray:
     try:
         array = np.load(p, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise SourceError(f"{p}: cannot read a NumPy array ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - a damaged header fails in numpy's parser (tokenize ...)
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:120]
+        raise SourceError(f"{p}: cannot read a NumPy array ({reason})") from None
     if not isinstance(array, np.ndarray) or array.ndim != 2 or array.shape[1] != 3:
         shape = getattr(array, "shape", None)
         raise SourceError(f"{p}: expected an N x 3 array of points, got shape {shape}")
@@ -165,28 +175,31 @@ def _read_npy(p: Path) -> np.ndarray:
     return array.astype(np.float64)
 
 
-def _check_pcd(p: Path) -> int:
-    """Number of points a PCD header promises, after checking the file holds them."""
-    header = pcd_header(p)
-    if header is None:
-        raise SourceError(f"{p}: cannot read a point cloud from this file (no PCD header)")
-    size = p.stat().st_size - header.header_bytes
-    if header.data == "ascii":
-        with open(p, "rb") as f:
-            f.seek(header.header_bytes)
-            have = sum(1 for line in f if line.strip())
-        enough = have >= header.points
-    elif header.data == "binary":
-        have = size // max(header.point_bytes, 1)
-        enough = size >= header.points * header.point_bytes
-    else:  # binary_compressed: two sizes, then the compressed block
-        have, enough = None, size >= 8 or header.points == 0
-    if not enough:
-        found = f" holds {have}" if have is not None else " is cut short"
+def _read_pcd(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    try:
+        header, fields = read_pcd(p)
+    except PcdError as exc:
+        if exc.reason.startswith("no PCD header"):
+            raise SourceError(f"{p}: cannot read a point cloud from this file (no PCD header)"
+                              ) from None
+        if exc.truncated:
+            raise SourceError(f"{p}: truncated PCD file: {exc.reason}") from None
         raise SourceError(
-            f"{p}: truncated PCD file: the header promises {header.points} points, the file{found}"
+            f"{p}: cannot read the point cloud (truncated or corrupt: {exc.reason})"
+        ) from None
+    if header.points == 0:
+        raise SourceError(f"{p}: the point cloud is empty (0 points)")
+    missing = [axis for axis in "xyz" if axis not in fields]
+    if missing:
+        raise SourceError(
+            f"{p}: cannot read the point cloud: the PCD has no {', '.join(missing)} field"
         )
-    return header.points
+    points = np.concatenate([fields[a][:, :1] for a in "xyz"], axis=1)
+    names = ("normal_x", "normal_y", "normal_z")
+    normals = None
+    if all(n in fields for n in names):
+        normals = np.concatenate([fields[n][:, :1] for n in names], axis=1)
+    return points, normals
 
 
 def _read_text(p: Path, suffix: str) -> tuple[np.ndarray, np.ndarray | None]:
@@ -212,16 +225,20 @@ def _read_text(p: Path, suffix: str) -> tuple[np.ndarray, np.ndarray | None]:
     sample = next((line for line in body if line.strip() and not line.lstrip().startswith("#")), "")
     delimiter = "," if "," in sample else None
     try:
-        data = np.loadtxt(
-            body,
-            comments="#",
-            delimiter=delimiter,
-            ndmin=2,
-            usecols=range(columns),
-            dtype=np.float64,
-        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": checked below
+            data = np.loadtxt(
+                body,
+                comments="#",
+                delimiter=delimiter,
+                ndmin=2,
+                usecols=range(columns),
+                dtype=np.float64,
+            )
     except ValueError:
-        raise SourceError(_bad_text_line(p, lines, first, columns, delimiter)) from None
+        raise SourceError(
+            _bad_text_line(p, lines, first=first, columns=columns, delimiter=delimiter)
+        ) from None
     if expected is not None and len(data) != expected:
         raise SourceError(
             f"{p}: the PTS count line says {expected} points, the file has {len(data)}"
@@ -232,7 +249,9 @@ def _read_text(p: Path, suffix: str) -> tuple[np.ndarray, np.ndarray | None]:
     return data[:, :3], normals
 
 
-def _bad_text_line(p: Path, lines: list[str], first: int, columns: int, delimiter) -> str:
+def _bad_text_line(
+    p: Path, lines: list[str], *, first: int, columns: int, delimiter
+) -> str:
     for number in range(first, len(lines)):
         line = lines[number].split("#", 1)[0]
         if not line.strip():
@@ -310,7 +329,7 @@ def points_to_geometry(
     points: np.ndarray,
     *,
     path: str = "<memory>",
-    units: str = "mm",
+    units: str | None = "mm",
     pixel_size_mm: float = 1.0,
     towards_sensor=(0.0, 0.0, 1.0),
     outlier_neighbors: int = 20,
@@ -327,7 +346,8 @@ def points_to_geometry(
         In the file's frame and *units*.
     path : str
         Named in error messages.
-    units : {"mm", "m", "in"}
+    units : {"mm", "m", "in"} or None
+        None (the caller said nothing): mm.
     pixel_size_mm : float
         The surface is resolved on a grid of this size.
     towards_sensor : (3,) float
@@ -350,12 +370,12 @@ def points_to_geometry(
     """
     from .heightfield import heightfield_mesh
 
-    check_units(units)
+    units = check_units(units or "mm")
     px = float(pixel_size_mm)
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise SourceError(f"{path}: the point cloud is empty (no points)")
-    reject_non_finite(pts, path=path, what="points")
+    _checks.finite_rows(pts, where=path, what="points")
     if len(pts) < MIN_POINTS:
         raise InvalidInputError(
             f"{path}: {len(pts)} points are too few for a surface at {px:g} mm pixels "

@@ -1,4 +1,4 @@
-"""Results out: the JSON document, and atomic file writes.
+"""The JSON document of a run (docs/formats.md).
 
 Positions and translations are converted from mm back to the part file's units; the
 document says which (``"units"``).  Floats are rounded to 1e-9 (of the unit they are in),
@@ -9,30 +9,28 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import SourceError
 from .grasps import quaternion_xyzw
+from .settings import describe
 
 if TYPE_CHECKING:
-    from .pipeline import GraspResult
+    from .gripper import Gripper
+    from .results import GraspResult
 
-__all__ = ["check_writable", "result_to_dict", "write_atomic", "write_json"]
+__all__ = ["clean", "document_bytes", "dumps", "result_to_dict"]
 
 
-def _clean(value):
+def clean(value):
     """JSON-ready copy: numpy to Python, floats rounded to 1e-9, -0.0 to 0.0, NaN to None."""
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: clean(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
+        return [clean(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
+        return clean(value.tolist())
     if isinstance(value, bool | np.bool_):
         return bool(value)
     if isinstance(value, int | np.integer):
@@ -52,15 +50,54 @@ _GRASP_SCALARS = (
     "angle_deg",
     "holding_force_n",
     "safety_factor",
+    "peel_safety",
 )
 
 
+def _floats(values: list) -> np.ndarray:
+    """float64 array of *values*, None (unknown) as NaN, which the document writes as null."""
+    return np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+
+
 def _rounded(array: np.ndarray) -> list:
-    """Vectorised :func:`_clean` of a float array: rounded, NaN as None, nested lists."""
+    """Vectorised :func:`clean` of a float array: rounded, NaN as None, nested lists."""
     a = np.round(np.asarray(array, dtype=np.float64), 9) + 0.0
     if np.isfinite(a).all():
         return a.tolist()
-    return _clean(a.tolist())
+    return clean(a.tolist())
+
+
+def _robot_poses(poses: np.ndarray, gripper: Gripper, scale: float):
+    """(object_from_flange, pre_grasp), each (N, 4, 4), of TCP poses (N, 4, 4) in file units.
+
+    object_from_flange = object_from_tcp @ inv(flange_from_tcp); pre_grasp = the TCP
+    backed off along -approach by the approach distance: object_from_tcp @ translation(0,
+    0, -d).  *scale* converts the gripper's mm into the poses' units.
+    """
+    tcp_from_flange = _rigid_inverse(gripper.flange_from_tcp)
+    tcp_from_flange[:3, 3] *= scale
+    back = np.eye(4)
+    back[2, 3] = -gripper.approach_distance_mm * scale
+    return poses @ tcp_from_flange, poses @ back
+
+
+def _rigid_inverse(transform: np.ndarray) -> np.ndarray:
+    r, t = transform[:3, :3], transform[:3, 3]
+    inverse = np.eye(4)
+    inverse[:3, :3] = r.T
+    inverse[:3, 3] = -r.T @ t
+    return inverse
+
+
+def _robot_keys(gripper: Gripper, scale: float) -> dict:
+    """A gripper entry's flange and straight moves, lengths in file units."""
+    flange = np.array(gripper.flange_from_tcp, dtype=np.float64)
+    flange[:3, 3] *= scale
+    return {
+        "flange_from_tcp": flange,
+        "approach_distance": gripper.approach_distance_mm * scale,
+        "retreat_distance": gripper.retreat_distance_mm * scale,
+    }
 
 
 def result_to_dict(result: GraspResult) -> dict:
@@ -79,17 +116,20 @@ def result_to_dict(result: GraspResult) -> dict:
         poses = np.array([g.object_from_tcp for g in grasps])
         quats = quaternion_xyzw(poses[:, :3, :3])
         poses[:, :3, 3] *= scale
+        flange, pre_grasp = _robot_poses(poses, r.gripper, scale)
         columns = {
             "position": poses[:, :3, 3],
             "approach": poses[:, :3, 2],
             "quaternion_xyzw": quats,
             "matrix": poses,
-            **{key: np.array([getattr(g, key) for g in grasps]) for key in _GRASP_SCALARS},
+            "object_from_flange": flange,
+            "pre_grasp": pre_grasp,
+            **{key: _floats([getattr(g, key) for g in grasps]) for key in _GRASP_SCALARS},
         }
         columns = {key: _rounded(value) for key, value in columns.items()}
         pad_overlaps = _rounded(np.array([g.pad_overlaps for g in grasps]))
-        weight = _clean(result.part_weight_n)
-        symmetry = _clean(r.symmetry_deg)
+        weight = clean(result.part_weight_n)
+        symmetry = clean(r.symmetry_deg)
         return [
             {
                 "rank": g.rank,
@@ -99,8 +139,8 @@ def result_to_dict(result: GraspResult) -> dict:
                 **{key: columns[key][i] for key in columns if key != "score"},
                 "symmetry_deg": symmetry,
                 "pads": [
-                    {"overlap": o, "on": on}
-                    for o, on in zip(pad_overlaps[i], g.pads_on, strict=True)
+                    {"overlap": o, "on": on, "sealed": sealed}
+                    for o, on, sealed in zip(pad_overlaps[i], g.pads_on, g.sealed, strict=True)
                 ],
                 "part_weight_n": weight,
                 "holds": g.holds,
@@ -121,23 +161,7 @@ def result_to_dict(result: GraspResult) -> dict:
             "mass_kg": result.part_mass_kg,
             "weight_n": result.part_weight_n,
         },
-        "settings": {
-            "length_unit": "mm",
-            "pixel_size": settings.pixel_size_mm,
-            "grid": list(settings.grid_mm),
-            "pick_tolerance": settings.pick_tolerance,
-            "weights": settings.weights.as_dict(),
-            "views": settings.views,
-            "min_view_fraction": settings.min_view_fraction,
-            "cog": settings.cog,
-            "smoothness": settings.smoothness,
-            "max_grasps": settings.max_grasps,
-            "angle_step_deg": settings.angle_step_deg,
-            "density_g_cm3": settings.density_g_cm3,
-            "mass_kg": settings.mass_kg,
-            "accel_m_s2": settings.accel_m_s2,
-            "min_safety": settings.min_safety,
-        },
+        "settings": describe(settings),
         "views": [
             {
                 "name": v.name,
@@ -159,44 +183,17 @@ def result_to_dict(result: GraspResult) -> dict:
                 "symmetry_deg": r.symmetry_deg,
                 "angles_deg": list(r.angles_deg),
                 "switchable": r.gripper.switchable,
+                **_robot_keys(r.gripper, scale),
                 **({"note": r.note} if r.note else {}),
                 "grasps": [],  # filled below, already JSON-ready
             }
             for r in result.grippers
         ],
     }
-    doc = _clean(doc)
+    doc = clean(doc)
     for entry, r in zip(doc["grippers"], result.grippers, strict=True):
         entry["grasps"] = grasp_list(r)
     return doc
-
-
-def check_writable(path: str | os.PathLike[str]) -> Path:
-    """Fail early (before any work) if *path* cannot be written."""
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    if p.is_dir():
-        raise SourceError(f"{p}: is a directory, not an output file")
-    if not parent.is_dir():
-        raise SourceError(f"{p}: the directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise SourceError(f"{p}: the directory {parent} is not writable")
-    return p
-
-
-def write_atomic(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write *data* to a temporary file beside *path*, then rename it over *path*."""
-    p = check_writable(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        # mkstemp creates the file private (0600); give it the mode a plain open() would
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def dumps(document: dict) -> str:
@@ -229,12 +226,6 @@ def _placeholder(lists: list[list], grasps: list) -> str:
     return f"\u0000grasps{len(lists) - 1}"
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_json(path: str | os.PathLike[str], document: dict) -> None:
-    """Write a JSON document (see :func:`dumps`) atomically."""
-    write_atomic(path, dumps(document).encode("utf-8"))
+def document_bytes(result: GraspResult) -> bytes:
+    """The JSON document of *result* as the bytes ``o3dgrasp grasp --out`` writes."""
+    return dumps(result_to_dict(result)).encode("utf-8")

@@ -9,9 +9,15 @@ pipeline's results on the CAD part and on its scan.  Millimetres, object frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+
+from .._open3d import import_open3d
+from ..grasps import cell_maxima, grid_cells
+from ..part import make_part
+from ..pipeline import generate_grasps
+from ..projection import apply_seen_rule, project_part, view_frame
 
 __all__ = [
     "Agreement",
@@ -50,8 +56,6 @@ def synthetic_scan(
     normals : (N, 3) float64
         Unit normals facing the sensor (the true face normal; random for outliers).
     """
-    from ._open3d import import_open3d
-
     o3d = import_open3d()
     rng = np.random.default_rng(seed)
     v = np.asarray(vertices_mm, dtype=np.float64)
@@ -96,8 +100,6 @@ def write_cloud(path, points: np.ndarray, normals: np.ndarray | None = None) -> 
     if path.lower().endswith(".npy"):
         np.save(path, np.asarray(points, dtype=np.float64))
         return path
-    from ._open3d import import_open3d
-
     o3d = import_open3d()
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
     if normals is not None:
@@ -125,7 +127,8 @@ class Agreement:
         The same against the CAD run's own grasps only.
     og_rms, combined_rms : float
         RMS difference of H_og and of H_c between the CAD's and the scan's top views,
-        over the CAD's top-view part pixels.
+        over the CAD's top-view part pixels where the gripper may grasp (its candidates:
+        no collision), the pixels whose values reach an output.
     holes : int
         Holes (enclosed empty regions) in the CAD's top-view mask.
     holes_open : int
@@ -157,30 +160,24 @@ def top_view(result, towards_sensor) -> int:
 def top_only_views(part, settings, *, towards_sensor=(0.0, 0.0, 1.0)):
     """The part's projections with only the view from the sensor's side kept.
 
-    Pass them to :func:`~o3dgrasp.pipeline.generate_grasps` (``views=``) to run the CAD
+    The views are the pipeline's, with the rule it applies to a one-sided scan
+    (:func:`~o3dgrasp.projection.apply_seen_rule`).  Pass them to :func:`~o3dgrasp.pipeline.generate_grasps` (``views=``) to run the CAD
     part as a one-sided scan sees it: its heatmaps are then normalised over the same
     view as the scan's, and its grasps come from that view only (like with like).
     """
-    from dataclasses import replace
-
-    from .projection import project_part
-
     views = project_part(
         part,
         pixel_size_mm=settings.pixel_size_mm,
-        views=settings.views,
+        view_axes=settings.view_axes,
         min_view_fraction=settings.min_view_fraction,
     )
-    t = np.asarray(towards_sensor, dtype=np.float64)
-    best = int(np.argmax([float(-v.direction @ t) for v in views]))
-    return tuple(
-        v if i == best else replace(v, kept=False, reason="compared with a one-sided scan")
-        for i, v in enumerate(views)
-    )
+    return tuple(apply_seen_rule(views, np.asarray(towards_sensor, dtype=np.float64)))
 
 
-def cad_run_like(scan, cad_part, grippers, settings, *, towards_sensor=(0.0, 0.0, 1.0)):
+def cad_run_like(scan, cad_part, grippers, *, settings=None, towards_sensor=(0.0, 0.0, 1.0)):
     """The CAD part's run to compare a scan's run with: same view, same frame.
+
+    *settings* default to the scan run's (``scan.settings``): both runs must use the same.
 
     The CAD part is run with only its view from the sensor's side (:func:`top_only_views`),
     so both runs normalise their heatmaps over the same view.  Where the CAD part's
@@ -191,12 +188,10 @@ def cad_run_like(scan, cad_part, grippers, settings, *, towards_sensor=(0.0, 0.0
     half a turn (results mapped back), and the run whose frame matches the scan's is
     returned.
     """
-    from .part import make_part
-    from .pipeline import generate_grasps
-    from .projection import view_frame
-
-    scan_x = view_frame(scan.part, scan.settings.views)[:3, 0]
-    frame = view_frame(cad_part, settings.views)
+    if settings is None:
+        settings = scan.settings
+    scan_x = view_frame(scan.part, scan.settings.view_axes)[:3, 0]
+    frame = view_frame(cad_part, settings.view_axes)
     turn = frame @ np.diag([-1.0, -1.0, 1.0, 1.0]) @ np.linalg.inv(frame)
     t = np.asarray(towards_sensor, dtype=np.float64)
     best = None
@@ -208,7 +203,7 @@ def cad_run_like(scan, cad_part, grippers, settings, *, towards_sensor=(0.0, 0.0
         result = _moved_result(
             generate_grasps(part, grippers, settings, views=views), back, cad_part
         )
-        x = back[:3, :3] @ view_frame(part, settings.views)[:3, 0]
+        x = back[:3, :3] @ view_frame(part, settings.view_axes)[:3, 0]
         if best is None or float(x @ scan_x) > best[0] + 1e-9:
             best = (float(x @ scan_x), result)
     return best[1]
@@ -216,8 +211,6 @@ def cad_run_like(scan, cad_part, grippers, settings, *, towards_sensor=(0.0, 0.0
 
 def _moved_result(result, motion: np.ndarray, part):
     """*result* with every pose, view and normal moved by the rigid *motion* (4 x 4)."""
-    from dataclasses import replace
-
     r = motion[:3, :3]
     views = tuple(
         replace(
@@ -247,7 +240,7 @@ def compare_runs(
     angle_limit_deg: float = 3.0,
     tie: float | None = None,
 ) -> list[Agreement]:
-    """Agreement of a scan's :class:`~o3dgrasp.pipeline.GraspResult` with the CAD's.
+    """Agreement of a scan's :class:`~o3dgrasp.results.GraspResult` with the CAD's.
 
     Both runs must use the same grippers and settings (grippers are matched by name);
     get the CAD run from :func:`cad_run_like` to compare like with like.
@@ -264,36 +257,38 @@ def compare_runs(
     cad_top, scan_top = top_view(cad, towards_sensor), top_view(scan, towards_sensor)
     cad_view, scan_view = cad.views[cad_top], scan.views[scan_top]
     rows, cols = np.nonzero(cad_view.mask)
-    _, sr, sc = _lookup(cad_view, scan_view, rows, cols)
+    _, sr, sc = _lookup(cad_view, scan_view, (rows, cols))
     holes, opened, fraction = _holes(cad_view, scan_view)
     by_name = {g.gripper.name: g for g in scan.grippers}
     out = []
     for cad_g in cad.grippers:
         scan_g = by_name[cad_g.gripper.name]
-        cad_maps = _maps_of(cad_g, cad_view.name)
-        scan_maps = _maps_of(scan_g, scan_view.name)
+        cad_maps = cad_g.heatmaps_of(cad_view.name)
+        scan_maps = scan_g.heatmaps_of(scan_view.name)
         diffs = {}
-        for attr in ("overlap_gripper", "combined"):
-            a = np.asarray(getattr(cad_maps, attr), dtype=np.float64)[rows, cols]
-            b = np.asarray(getattr(scan_maps, attr), dtype=np.float64)[sr, sc]
+        # Over the pixels that can become the gripper's grasps in the CAD run: a value
+        # where the gripper collides reaches no output.
+        can = cad_maps.candidates[rows, cols]
+        for attr in ("H_og", "H_c"):
+            a = np.asarray(getattr(cad_maps, attr), dtype=np.float64)[rows, cols][can]
+            b = np.asarray(getattr(scan_maps, attr), dtype=np.float64)[sr, sc][can]
             diffs[attr] = float(np.sqrt(np.mean((a - b) ** 2))) if len(a) else 0.0
         chosen = scan_g.grasps[:top]
-        strict = _grasp_match(
+        own = (
             np.array([g.position_mm for g in cad_g.grasps]).reshape(-1, 3),
             np.array([g.approach for g in cad_g.grasps]).reshape(-1, 3),
-            chosen,
-            angle_limit_deg,
         )
-        cad_picks = next(p for p in cad_g.cells if p.view == cad_view.name)
-        positions, approaches = _equivalent_positions(cad, cad_view, cad_maps, cad_picks, tie)
-        loose = _grasp_match(positions, approaches, chosen, angle_limit_deg)
+        strict = _grasp_match(own, chosen, angle_limit_deg=angle_limit_deg)
+        center_mm = next(p.center_mm for p in cad_g.cells if p.view == cad_view.name)
+        near_best = _equivalent_positions(cad, cad_view, cad_maps, center_mm=center_mm, tie=tie)
+        loose = _grasp_match(near_best, chosen, angle_limit_deg=angle_limit_deg)
         out.append(
             Agreement(
                 cad_g.gripper.name,
                 *loose,
                 *strict,
-                diffs["overlap_gripper"],
-                diffs["combined"],
+                diffs["H_og"],
+                diffs["H_c"],
                 holes,
                 opened,
                 fraction,
@@ -302,23 +297,30 @@ def compare_runs(
     return out
 
 
-def _equivalent_positions(cad, view, maps, picks, tie: float) -> tuple[np.ndarray, np.ndarray]:
-    """Positions and approaches of the pixels within *tie* of their grid cell's best."""
-    from .grasps import grid_cells
+def _equivalent_positions(
+    cad, view, maps, *, center_mm: tuple[float, float], tie: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and approaches of the pixels within *tie* of their grid cell's best.
 
+    The grid is the CAD run's (:func:`~o3dgrasp.grasps.grid_cells`, centred on
+    *center_mm*); a cell's best is the H_c at its pick without tolerance
+    (:func:`~o3dgrasp.grasps.cell_maxima` then picks among the cell's exact best).
+    """
     rows, cols = np.nonzero(maps.candidates)
     if len(rows) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    cell = grid_cells(
-        rows,
-        cols,
-        pixel_size_mm=cad.settings.pixel_size_mm,
-        grid_mm=cad.settings.grid_mm,
-        center_mm=picks.center_mm,
-    )
-    score = maps.combined[rows, cols]
+    grid = {
+        "pixel_size_mm": cad.settings.pixel_size_mm,
+        "grid_mm": cad.settings.grid_mm,
+        "center_mm": center_mm,
+    }
+    cell = grid_cells(rows, cols, **grid)
+    cell_of = np.zeros(maps.candidates.shape, np.int64)
+    cell_of[rows, cols] = cell
+    best_rows, best_cols = cell_maxima(maps.H_c, maps.candidates, **grid)
     best = np.full(int(cell.max()) + 1, -np.inf)
-    np.maximum.at(best, cell, score)
+    best[cell_of[best_rows, best_cols]] = maps.H_c[best_rows, best_cols]
+    score = maps.H_c[rows, cols]
     good = score >= best[cell] - tie
     positions = view.pixel_to_object(rows[good], cols[good])
     approaches = -view.normals[rows[good], cols[good]].astype(np.float64)
@@ -356,28 +358,19 @@ def compare_motion(
     return worst_p, worst_a
 
 
-def _maps_of(gripper_result, view_name: str):
-    return next(m for m in gripper_result.heatmaps if m.view == view_name)
-
-
-def _lookup(cad_view, scan_view, rows: np.ndarray, cols: np.ndarray):
-    """Scan-view pixels under CAD-view pixels (the same object point).
+def _lookup(cad_view, scan_view, pixels: tuple[np.ndarray, np.ndarray]):
+    """Scan-view pixels under CAD-view *pixels* ``(rows, cols)`` (the same object point).
 
     Returns ``inside`` (the point falls in the scan's image) and the scan pixel's row
     and column for every point, clamped to the image: beyond it, the nearest pixel of
     the scan's image stands in for the heatmaps' values there.
     """
+    rows, cols = pixels
+    height = cad_view.height_mm
+    if np.isnan(height[rows, cols]).any():  # off the CAD's part (holes): its median height
+        filled = np.where(np.isnan(height), np.nanmedian(height), height)
+        cad_view = replace(cad_view, height_mm=filled)
     points = cad_view.pixel_to_object(rows, cols)
-    flat = ~np.isfinite(points).all(axis=1)
-    if flat.any():  # off the CAD's part (holes): take the part's median height
-        height = np.nanmedian(cad_view.height_mm)
-        h = np.where(
-            np.isnan(cad_view.height_mm[rows, cols]), height, cad_view.height_mm[rows, cols]
-        )
-        px = cad_view.pixel_size_mm
-        local = np.stack([(cols + 0.5) * px, (rows + 0.5) * px, h], axis=-1)
-        r, t = cad_view.object_from_pixel[:3, :3], cad_view.object_from_pixel[:3, 3]
-        points = local @ r.T + t
     xy = scan_view.object_to_pixel_xy(points)
     sc = np.floor(xy[:, 0] / scan_view.pixel_size_mm).astype(np.int64)
     sr = np.floor(xy[:, 1] / scan_view.pixel_size_mm).astype(np.int64)
@@ -398,7 +391,7 @@ def _holes(cad_view, scan_view) -> tuple[int, int, float]:
     for k in holes:
         region = labels == k
         rows, cols = np.nonzero(region)
-        inside, sr, sc = _lookup(cad_view, scan_view, rows, cols)
+        inside, sr, sc = _lookup(cad_view, scan_view, (rows, cols))
         scan_empty = ~inside | ~scan_view.mask[sr, sc]
         fraction = min(fraction, float(scan_empty.mean()))
         # The hole's inside, more than two pixels from its edge: the scan's outline is
@@ -410,8 +403,14 @@ def _holes(cad_view, scan_view) -> tuple[int, int, float]:
 
 
 def _grasp_match(
-    positions: np.ndarray, approaches: np.ndarray, scan_grasps, angle_limit_deg: float
+    cad: tuple[np.ndarray, np.ndarray], scan_grasps, *, angle_limit_deg: float
 ) -> tuple[float, float]:
+    """Largest distance and approach angle from *scan_grasps* to their nearest CAD grasp.
+
+    *cad* is ``(positions (n, 3), approaches (n, 3))``; for each scan grasp only CAD
+    grasps whose approach is within *angle_limit_deg* of its own count.
+    """
+    positions, approaches = cad
     if not scan_grasps:
         return 0.0, 0.0
     if not len(positions):

@@ -20,8 +20,8 @@ So ``w_cog`` and ``w_s`` are fitted (either may be held as well), bounded to
 ``[0, max_weight]``: a deterministic grid search, polished with L-BFGS-B from the best
 grid points and from the start weights.  A weight whose map is constant at the measured
 points of every set (H_s on flat parts) cannot change any correlation and keeps its start
-value rather than drifting to an arbitrary one.  If nothing beats the start weights, the start weights are returned:
-the reported mean correlation is never below theirs.
+value rather than drifting to an arbitrary one.  If nothing beats the start weights, the
+start weights are returned: the reported mean correlation is never below theirs.
 """
 
 from __future__ import annotations
@@ -29,16 +29,26 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import InvalidInputError
-from .settings import Weights
+from .. import _checks
+from ..errors import InvalidInputError
+from ..results import TERMS
+from ..settings import Weights
+from .evaluate import find_view
+from .sampling import bilinear, locate
 
-__all__ = ["FITTABLE", "KEYS", "FitSet", "WeightFit", "correlations", "fit_set", "fit_weights"]
+if TYPE_CHECKING:
+    from ..results import GraspResult
+    from .measurements import Measurements
 
-#: Order of the weights in feature matrices: H̃_og, H̃_ow, H̃_cog, H̃_s.
-KEYS = ("og", "ow", "cog", "s")
+__all__ = ["FITTABLE", "FitSet", "WeightFit", "correlations", "fit_set", "fit_weights"]
+
+# Feature matrices hold H~_og, H~_ow, H~_cog, H~_s in the order of eq. 4's terms
+# (o3dgrasp.results.TERMS), the order of Weights' fields.
 #: The weights fit-weights can fit (see the module docstring).
 FITTABLE = ("cog", "s")
 _GRID = 21  # grid-search steps per fitted weight
@@ -54,7 +64,7 @@ class FitSet:
     name : str
         ``part/gripper``, for tables and figures.
     features : (n, 4) float64
-        H̃_og, H̃_ow, H̃_cog, H̃_s sampled (bilinear) at the measured points.
+        H̃_og, H̃_ow, H̃_cog, H̃_s (:data:`~o3dgrasp.results.TERMS` order) sampled (bilinear) at the measured points.
     pressure : (n,) float64
         Mean pressure at each point.
     """
@@ -66,7 +76,7 @@ class FitSet:
     def __post_init__(self) -> None:
         f = np.asarray(self.features, dtype=np.float64)
         p = np.asarray(self.pressure, dtype=np.float64).ravel()
-        if f.ndim != 2 or f.shape[1] != len(KEYS) or len(f) != len(p):
+        if f.ndim != 2 or f.shape[1] != len(TERMS) or len(f) != len(p):
             raise InvalidInputError(
                 f"{self.name}: features must be (n, 4) with n = {len(p)} pressures, got {f.shape}"
             )
@@ -82,7 +92,9 @@ class FitSet:
         object.__setattr__(self, "pressure", p)
 
 
-def fit_set(result, measurements, *, view: str = "+z", name: str | None = None) -> FitSet:
+def fit_set(
+    result: GraspResult, measurements: Measurements, *, view: str = "+z", name: str | None = None
+) -> FitSet:
     """Reduce one measured part to a :class:`FitSet`.
 
     Parameters
@@ -90,22 +102,19 @@ def fit_set(result, measurements, *, view: str = "+z", name: str | None = None) 
     result : o3dgrasp.GraspResult
         From :func:`o3dgrasp.generate_grasps` with the one measured gripper.
     measurements : o3dgrasp.lab.Measurements
+        From :func:`~o3dgrasp.lab.read_measurements`, in the part file's frame and units.
     view : str
         The view the points lie on.
     name : str, optional
         Default ``part-stem/gripper``.
     """
-    from pathlib import Path
-
-    from .lab import _view_heatmaps, bilinear, find_view, locate
-
     gripper_result = result.grippers[0]
     the_view = find_view(result, view)
-    maps = _view_heatmaps(gripper_result, view)
+    maps = gripper_result.heatmaps_of(view)  # every kept view has heatmaps
     pixel_xy = locate(the_view, measurements)
     px = the_view.pixel_size_mm
     features = np.stack(
-        [bilinear(maps.normalised[k], pixel_xy, pixel_size_mm=px) for k in KEYS], axis=1
+        [bilinear(maps.normalised[t], pixel_xy, pixel_size_mm=px) for t in TERMS], axis=1
     )
     label = name or f"{Path(result.part.path).stem}/{gripper_result.gripper.name}"
     return FitSet(label, features, measurements.pressure_mean)
@@ -118,7 +127,7 @@ def correlations(sets: Sequence[FitSet], weights: np.ndarray) -> np.ndarray:
     ----------
     sets : sequence of FitSet
     weights : (G, 4) float
-        Weight vectors in :data:`KEYS` order.
+        Weight vectors in :data:`~o3dgrasp.results.TERMS` order.
 
     Returns
     -------
@@ -205,42 +214,55 @@ class WeightFit:
 def _vectors(start: Weights, free: tuple[str, ...], thetas: np.ndarray) -> np.ndarray:
     """Weight vectors (G, 4): the start weights with the *free* ones set from *thetas* (G, F)."""
     thetas = np.asarray(thetas, dtype=np.float64).reshape(-1, len(free))
-    w = np.tile([getattr(start, k) for k in KEYS], (len(thetas), 1))
-    for j, key in enumerate(free):
-        w[:, KEYS.index(key)] = thetas[:, j]
+    w = np.tile([getattr(start, t) for t in TERMS], (len(thetas), 1))
+    for j, term in enumerate(free):
+        w[:, TERMS.index(term)] = thetas[:, j]
     return w
 
 
-def _mean_r(sets: Sequence[FitSet], start: Weights, free, theta) -> float:
-    return float(correlations(sets, _vectors(start, free, theta)).mean())
+@dataclass(frozen=True, slots=True)
+class _Problem:
+    """What one fit varies: the sets, the start weights and which of them are free."""
+
+    sets: Sequence[FitSet]
+    start: Weights
+    free: tuple[str, ...]
+    max_weight: float
+
+    def mean_r(self, theta) -> float:
+        return float(correlations(self.sets, _vectors(self.start, self.free, theta)).mean())
 
 
-def _fit(sets: Sequence[FitSet], start: Weights, free: tuple[str, ...], max_weight: float):
-    """Best values of the *free* weights: grid search, then L-BFGS-B; never below *start*."""
+def _fit(problem: _Problem) -> tuple[Weights, bool, tuple[np.ndarray, np.ndarray]]:
+    """Best values of the free weights: grid search, then L-BFGS-B; never below the start.
+
+    Returns the weights, whether they beat the start, and (grid, mean r over the grid).
+    """
     from scipy.optimize import minimize
 
+    start, free, max_weight = problem.start, problem.free, problem.max_weight
     theta_start = np.array([getattr(start, k) for k in free])
-    r0 = _mean_r(sets, start, free, theta_start)
+    r0 = problem.mean_r(theta_start)
     grid = max_weight * np.linspace(0.0, 1.0, _GRID) ** 2  # finer near 0, where weights sit
     if not free:
         return start, False, (grid, np.array(r0))
     mesh = np.meshgrid(*([grid] * len(free)), indexing="ij")
     thetas = np.stack([m.ravel() for m in mesh], axis=1)
-    mean_r = correlations(sets, _vectors(start, free, thetas)).mean(axis=1)
+    mean_r = correlations(problem.sets, _vectors(start, free, thetas)).mean(axis=1)
     # Stable order: the best grid points first (ties by index), then the start point.
     order = np.lexsort((np.arange(len(mean_r)), -mean_r))[:3]
     seeds = [thetas[i] for i in order] + [np.clip(theta_start, 0.0, max_weight)]
     best_theta, best_r = theta_start, r0
     for seed in seeds:
         res = minimize(
-            lambda t: -_mean_r(sets, start, free, t),
+            lambda t: -problem.mean_r(t),
             seed,
             method="L-BFGS-B",
             bounds=[(0.0, max_weight)] * len(free),
             options={"ftol": 1e-13, "gtol": 1e-10, "maxiter": 200},
         )
         for theta in (seed, np.clip(res.x, 0.0, max_weight)):
-            r = _mean_r(sets, start, free, theta)
+            r = problem.mean_r(theta)
             if r > best_r + _IMPROVED:
                 best_theta, best_r = theta, r
     improved = best_r > r0 + _IMPROVED
@@ -248,6 +270,10 @@ def _fit(sets: Sequence[FitSet], start: Weights, free: tuple[str, ...], max_weig
     if improved:
         weights = replace(start, **{k: float(v) for k, v in zip(free, best_theta, strict=True)})
     return weights, improved, (grid, mean_r.reshape(mesh[0].shape))
+
+
+def _as_vector(weights: Weights) -> list[float]:
+    return [getattr(weights, t) for t in TERMS]
 
 
 def fit_weights(
@@ -292,27 +318,25 @@ def fit_weights(
             f"only {' and '.join(FITTABLE)} can be fitted, not {', '.join(unknown)}: og sets "
             "the scale and ow is the same map as og on one view (docs/lab.md)"
         )
-    if not (isinstance(max_weight, int | float) and math.isfinite(max_weight) and max_weight > 0):
-        raise InvalidInputError(f"`max_weight` must be > 0, got {max_weight!r}")
+    max_weight = _checks.positive("max_weight", max_weight)
     if start.og + start.ow <= 0:
         raise InvalidInputError(
             "the start weights need og + ow > 0: they are kept fixed and set the scale"
         )
-    varies = {k: any(np.ptp(s.features[:, KEYS.index(k)]) > 1e-9 for s in sets) for k in FITTABLE}
+    varies = {k: any(np.ptp(s.features[:, TERMS.index(k)]) > 1e-9 for s in sets) for k in FITTABLE}
     free = tuple(k for k in FITTABLE if k in wanted and varies[k])
     inert = tuple(k for k in FITTABLE if k in wanted and not varies[k])
     names = tuple(s.name for s in sets)
-    weights, improved, (grid, grid_r) = _fit(sets, start, free, float(max_weight))
-    as_vector = [[getattr(w, k) for k in KEYS] for w in (start, weights)]
-    r_start, r_fitted = correlations(sets, np.array(as_vector))
+    weights, improved, (grid, grid_r) = _fit(_Problem(sets, start, free, max_weight))
+    r_start, r_fitted = correlations(sets, np.array([_as_vector(start), _as_vector(weights)]))
     left_out: list[Weights] = []
     r_left = np.full(len(sets), math.nan)
     if leave_one_out and len(sets) > 1:
         for k in range(len(sets)):
             others = sets[:k] + sets[k + 1 :]
-            w_k, _, _ = _fit(others, start, free, float(max_weight))
+            w_k, _, _ = _fit(_Problem(others, start, free, max_weight))
             left_out.append(w_k)
-            r_left[k] = correlations([sets[k]], np.array([[getattr(w_k, c) for c in KEYS]]))[0, 0]
+            r_left[k] = correlations([sets[k]], np.array([_as_vector(w_k)]))[0, 0]
     return WeightFit(
         names=names,
         start=start,
@@ -326,5 +350,5 @@ def fit_weights(
         left_out_weights=tuple(left_out),
         grid=grid,
         grid_mean_r=grid_r,
-        max_weight=float(max_weight),
+        max_weight=max_weight,
     )

@@ -1,0 +1,147 @@
+"""The one set of validators: each returns the checked value or raises one line.
+
+numpy is imported only by the array checks, so that settings (and ``o3dgrasp --help``)
+stay light.
+
+Every message names the parameter (and, with ``where``, the file or table it came from)
+and the value it got, e.g. ``grip.toml: `compliance` must be finite and > 0, got -1``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+from .errors import InvalidInputError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+__all__ = [
+    "array_2d",
+    "choice",
+    "finite_rows",
+    "integer",
+    "known_keys",
+    "number",
+    "positive",
+    "vector",
+]
+
+
+def _prefix(where: str | None) -> str:
+    return f"{where}: " if where else ""
+
+
+def number(
+    name: str,
+    value: object,
+    *,
+    low: float = -math.inf,
+    low_open: bool = False,
+    high: float = math.inf,
+    where: str | None = None,
+) -> float:
+    """*value* as a float if it is a finite real number in the range, else a one-line error.
+
+    ``low_open`` excludes *low* itself (``> low`` instead of ``>= low``).
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InvalidInputError(f"{_prefix(where)}`{name}` must be a number, got {value!r}")
+    result = float(value)
+    above = result > low if low_open else result >= low
+    if not (math.isfinite(result) and above and result <= high):
+        bounds = []
+        if math.isfinite(low):
+            bounds.append(f"> {low:g}" if low_open else f">= {low:g}")
+        if math.isfinite(high):
+            bounds.append(f"<= {high:g}")
+        text = "finite" + (" and " + " and ".join(bounds) if bounds else "")
+        raise InvalidInputError(f"{_prefix(where)}`{name}` must be {text}, got {value!r}")
+    return result
+
+
+def positive(name: str, value: object, *, where: str | None = None) -> float:
+    """A finite number > 0."""
+    return number(name, value, low=0.0, low_open=True, where=where)
+
+
+def integer(name: str, value: object, *, low: int = 1, where: str | None = None) -> int:
+    """An integer (not a bool) >= *low*."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Integral | float)
+        or not float(value).is_integer()
+        or value < low
+    ):
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}` must be an integer >= {low}, got {value!r}"
+        )
+    return int(value)
+
+
+def choice(name: str, value: object, choices: Iterable[str], *, where: str | None = None) -> str:
+    """*value* if it is one of *choices*."""
+    choices = tuple(choices)
+    if value not in choices:
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}` must be one of {', '.join(choices)}; got {value!r}"
+        )
+    return value  # type: ignore[return-value]
+
+
+def known_keys(table: dict, allowed: Iterable[str], *, where: str, what: str) -> None:
+    """Refuse keys of *table* outside *allowed* (a typo must not be ignored silently)."""
+    allowed = set(allowed)
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise InvalidInputError(
+            f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}"
+            f" in {what} (expected: {', '.join(sorted(allowed))})"
+        )
+
+
+def vector(name: str, value: object, size: int, *, where: str | None = None) -> np.ndarray:
+    """*size* finite numbers as a float64 array."""
+    import numpy as np
+
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}` must be {size} numbers, got {value!r}"
+        ) from None
+    if v.shape != (size,):
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}` must be {size} numbers, got shape {v.shape}"
+        )
+    if not np.all(np.isfinite(v)):
+        raise InvalidInputError(f"{_prefix(where)}`{name}` must be finite, got {v.tolist()}")
+    return v
+
+
+def array_2d(name: str, value: object, *, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """A 2-D array (of *shape*, if given)."""
+    import numpy as np
+
+    a = np.asarray(value)
+    if a.ndim != 2:
+        raise InvalidInputError(f"{name} must be a 2-D array, got shape {a.shape}")
+    if shape is not None and a.shape != tuple(shape):
+        raise InvalidInputError(f"{name} has shape {a.shape}, expected {tuple(shape)}")
+    return a
+
+
+def finite_rows(points: np.ndarray, *, where: str, what: str) -> np.ndarray:
+    """Refuse (N, k) *points* with NaN or infinite rows, naming how many and the first."""
+    import numpy as np
+
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        raise InvalidInputError(
+            f"{where}: {int(bad.sum())} {what} have NaN or infinite coordinates "
+            f"(first at index {int(np.flatnonzero(bad)[0])})"
+        )
+    return points

@@ -1,0 +1,353 @@
+"""One gripper's heatmaps at every angle, normalised and fused (paper 3.2-3.5, eq. 4).
+
+:func:`angle_maps` evaluates the pure heatmaps of :mod:`~o3dgrasp.heatmaps` for every
+orientation of the gripper's :class:`~o3dgrasp.gripper.AnglePlan` on one view;
+:func:`fuse` normalises each eq. 4 term by its maximum over the part pixels of all kept
+views and angles, combines them into H_c and keeps each pixel's best angle.  Everything
+stays on the view's image grid (row, col), lengths in mm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import heatmaps as hm
+from .contact import pad_overlaps_at
+from .errors import InvalidInputError
+from .gripper import AnglePlan, Gripper
+from .part import Part
+from .projection import View
+from .results import TERMS, Normalised, ViewHeatmaps
+from .settings import Settings, Weights
+
+__all__ = [
+    "AngleMaps",
+    "angle_maps",
+    "available_memory_bytes",
+    "fuse",
+    "normalise",
+    "term_maxima",
+    "view_pixels_that_fit",
+]
+
+# The memory model of a run, in bytes per pixel of its largest view, measured on panels
+# of 0.1-6 M pixels (tools/bench.py, size sweep): the projections, the part's spectra and
+# the result's maps, plus for each gripper its fused maps and, per angle, the lean
+# AngleMaps of every kept view (at most two views of a sheet are kept).
+_BYTES_PER_PIXEL = 300.0
+_BYTES_PER_GRIPPER_PIXEL = 160.0
+_BYTES_PER_ANGLE_PIXEL = 2 * 12.0
+#: The share of the available memory a run may plan to use.
+_MEMORY_SHARE = 0.8
+
+
+def available_memory_bytes() -> int:
+    """The memory this machine can give a run now (Linux: MemAvailable), in bytes."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    import os
+
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 8 * 2**30
+
+
+def view_pixels_that_fit(plans: Sequence[AnglePlan], *, memory_bytes: int | None = None) -> int:
+    """The largest view (pixels) a run of grippers with these *plans* fits in memory.
+
+    *memory_bytes* defaults to :data:`_MEMORY_SHARE` of :func:`available_memory_bytes`.
+    """
+    if memory_bytes is None:
+        memory_bytes = int(_MEMORY_SHARE * available_memory_bytes())
+    per_pixel = _BYTES_PER_PIXEL + sum(
+        _BYTES_PER_GRIPPER_PIXEL + _BYTES_PER_ANGLE_PIXEL * len(p.angles_deg) for p in plans
+    )
+    return max(1, int(memory_bytes / per_pixel))
+
+
+@dataclass(frozen=True, slots=True)
+class AngleMaps:
+    """One gripper's raw heatmaps on one view at every angle of its plan.
+
+    Kept lean, so that many angles of a large view fit in memory: per angle only the
+    overlap counts ``H_o`` (A, H, W) float32 (exact below 2**24), the roughness
+    ``roughness_mm`` (A, H, W) float32 and ``collision`` (A, H, W) bool; the other maps
+    of an angle are derived when asked for (:meth:`raw`, :meth:`candidates`).  ``H_cog``
+    (H, W) does not depend on the angle.
+    """
+
+    H_o: np.ndarray
+    roughness_mm: np.ndarray
+    collision: np.ndarray
+    H_cog: np.ndarray
+    mask: np.ndarray
+    valid_pixels: int
+    footprint_pixels: np.ndarray
+    compliance_mm: float
+
+    @property
+    def angles(self) -> int:
+        return len(self.H_o)
+
+    def raw(self, term: str, angle: int) -> np.ndarray:
+        """The un-normalised map of an eq. 4 term at one angle, (H, W) float64."""
+        if term == "og":
+            return self.H_o[angle].astype(np.float64) / float(self.footprint_pixels[angle])
+        if term == "ow":
+            return self.H_o[angle].astype(np.float64) / max(self.valid_pixels, 1)
+        if term == "cog":
+            return self.H_cog
+        return hm.smoothness_score(self.roughness_mm[angle], compliance_mm=self.compliance_mm)
+
+    def candidates(self, angle: int) -> np.ndarray:
+        """Pixels that may become grasps at one angle: anchor on the part, no collision,
+        material under the footprint (a TCP between cups over a hole is no grasp)."""
+        return self.mask & ~self.collision[angle] & (self.H_o[angle] > 0)
+
+
+#: A view whose heights span less than this (mm) is flat: what is left is the ray
+#: caster's float32 rounding, and every plane fit is exact.
+_FLAT_MM = 1e-5
+
+
+def angle_maps(
+    part: Part,
+    view: View,
+    spectra: hm.PartSpectra,
+    *,
+    gripper: Gripper,
+    plan: AnglePlan,
+    settings: Settings,
+) -> AngleMaps:
+    """H_o, H_og, H_ow, H_cog, the roughness, H_s and the collisions at every angle."""
+    px = settings.pixel_size_mm
+    if settings.smoothness_mode == "plane":
+        coarser = hm.plane_moment_pixel_mm(plan.footprints.any(axis=0), pixel_size_mm=px)
+        if coarser is not None:
+            raise InvalidInputError(
+                f"{gripper.path}: {gripper.name} is {2 * gripper.radius_mm:g} mm across, too "
+                f"large at {px:g} mm pixels for the exact plane fit of the smoothness map: use "
+                f"--pixel-size {coarser:g} or more (or --smoothness paper)"
+            )
+    heights = view.height_mm[view.mask]
+    height_range = float(np.ptp(heights)) if heights.size else 0.0
+    # Where all material under the footprint lies within the compliance of the anchor (all
+    # of a view whose heights span less), the FFT counts are the contact counts already.
+    stepped_view = settings.overlap_mode == "contact" and height_range > gripper.compliance_mm
+    overlap, roughness, collision = [], [], []
+    for pads, footprint in zip(plan.pad_footprints, plan.footprints, strict=True):
+        if gripper.switchable:
+            # Per-pad counts; only pads with enough of their area on material are on.
+            counts = np.rint(
+                hm.correlate_spectrum(spectra.mask_f, pads.astype(np.float64), spectra)
+            )
+            if stepped_view:
+                _contact_counts(counts, view, pads, compliance_mm=gripper.compliance_mm)
+            on = counts >= gripper.pad_min_overlap * pads.sum(axis=(1, 2))[:, None, None] - 1e-9
+            overlap.append((counts * on).sum(axis=0))
+        else:
+            counts = hm.overlap_counts(spectra, footprint)
+            if stepped_view:
+                _contact_counts(
+                    counts[None], view, footprint[None], compliance_mm=gripper.compliance_mm
+                )
+            overlap.append(counts)
+        if height_range <= _FLAT_MM:  # a flat view: every plane fit is exact
+            rough = np.where(overlap[-1] > 0, 0.0, np.nan)
+        elif settings.smoothness_mode == "paper":
+            rough = hm.paper_roughness(view.mask, view.height_mm, footprint)
+        else:
+            rough = hm.plane_residual_rms(spectra, footprint, pixel_size_mm=px)
+        roughness.append(rough.astype(np.float32))
+        if height_range <= gripper.compliance_mm:
+            collision.append(np.zeros(view.shape, bool))
+        else:
+            collision.append(
+                hm.collision_mask(
+                    view.mask, view.height_mm, footprint, compliance_mm=gripper.compliance_mm
+                )
+            )
+    if settings.cog_mode == "projection":
+        cog_xy = hm.pixel_centroid_xy_mm(view.mask, pixel_size_mm=px)
+    else:
+        cog_xy = view.object_to_pixel_xy(part.center_of_gravity_mm)
+    return AngleMaps(
+        H_o=np.stack(overlap).astype(np.float32),  # counts: exact in float32 below 2**24
+        roughness_mm=np.stack(roughness),
+        collision=np.stack(collision),
+        H_cog=hm.cog_heatmap(view.mask, cog_xy, pixel_size_mm=px),
+        mask=view.mask,
+        valid_pixels=view.valid_pixels,
+        footprint_pixels=plan.footprint_pixels.astype(np.float64),
+        compliance_mm=gripper.compliance_mm,
+    )
+
+
+def _contact_counts(
+    counts: np.ndarray, view: View, pads: np.ndarray, *, compliance_mm: float
+) -> None:
+    """Turn (P, H, W) per-pad overlap counts into contact counts, in place.
+
+    Only anchors near a height step can differ: those whose footprint's bounding box holds
+    material more than *compliance_mm* apart in height.  There the contact is gathered
+    directly (:func:`~o3dgrasp.contact.pad_overlaps_at`): material within the compliance
+    of the anchor's height.
+    """
+    import cv2
+
+    k = pads.shape[-1]
+    box = np.ones((k, k), np.uint8)
+    h = view.height_mm.astype(np.float32)
+    high = cv2.dilate(
+        np.where(view.mask, h, -np.inf).astype(np.float32),
+        box,
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=-np.inf,
+    )
+    low = cv2.erode(
+        np.where(view.mask, h, np.inf).astype(np.float32),
+        box,
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=np.inf,
+    )
+    rows, cols = np.nonzero(view.mask & (high - low > compliance_mm) & (counts.sum(axis=0) > 0))
+    if len(rows):
+        direct = pad_overlaps_at(
+            view.mask,
+            pads,
+            rows=rows,
+            cols=cols,
+            height_mm=view.height_mm,
+            tolerance_mm=compliance_mm,
+        )
+        counts[:, rows, cols] = direct.T
+
+
+def term_maxima(maps: Sequence[AngleMaps]) -> dict[str, float]:
+    """Each eq. 4 term's maximum over the part pixels of all views and angles.
+
+    H_s is already an absolute score (1 = flat within the compliance), so its "maximum"
+    is 1: dividing it by its maximum would make a part that is rough everywhere look
+    perfectly smooth somewhere.
+    """
+    maxima = {}
+    for term in ("og", "ow", "cog"):
+        angles = (0,) if term == "cog" else None
+        peaks = [
+            float(np.nanmax(m.raw(term, a)[m.mask]))
+            for m in maps
+            if m.mask.any()
+            for a in (angles or range(m.angles))
+        ]
+        maxima[term] = max(peaks, default=0.0)
+    maxima["s"] = 1.0
+    return maxima
+
+
+def normalise(heatmap: np.ndarray, peak: float) -> np.ndarray:
+    """H~ = H / peak (paper eq. 4), NaN as 0; all zeros when the peak is not > 0."""
+    if not peak > 0:
+        return np.zeros(np.shape(heatmap))
+    return np.nan_to_num(np.asarray(heatmap, dtype=np.float64), nan=0.0) / peak
+
+
+def fuse(
+    views: Sequence[View],
+    maps: Sequence[AngleMaps],
+    *,
+    plan: AnglePlan,
+    weights: Weights,
+) -> tuple[ViewHeatmaps, ...]:
+    """Normalise (eq. 4 over all *views* and angles), combine into H_c, keep the best angle.
+
+    Each pixel keeps the angle with the highest H_c among its candidate angles (the first
+    on ties); every map then holds its value at that angle, as float32.  The angles are
+    visited one at a time, keeping the running best: memory grows with the view, not
+    with the number of angles.
+    """
+    maxima = term_maxima(maps)
+    w = weights.as_dict()
+    out = []
+    for view, m in zip(views, maps, strict=True):
+        shape = view.shape
+        best = np.zeros(shape, np.int64)
+        best_value = np.full(shape, -np.inf)
+        candidates = np.zeros(shape, bool)
+        kept = {name: np.zeros(shape, np.float32) for name in _KEPT}
+        cog = normalise(m.H_cog, maxima["cog"])
+        for a in range(m.angles):
+            raw = {t: m.raw(t, a) for t in ("og", "ow", "s")}
+            normalised = {t: normalise(raw[t], maxima[t]) for t in ("og", "ow", "s")}
+            normalised["cog"] = cog
+            combined = sum(w[t] * normalised[t] for t in TERMS)
+            can = m.candidates(a)
+            value = np.where(can, combined, -np.inf)
+            better = value > best_value if a else np.ones(shape, bool)
+            best[better] = a
+            best_value = np.where(better, value, best_value)
+            candidates |= can
+            for name, values in (
+                ("H_o", m.H_o[a]),
+                ("H_og", raw["og"]),
+                ("H_ow", raw["ow"]),
+                ("roughness_mm", m.roughness_mm[a]),
+                ("H_s", raw["s"]),
+                ("og", normalised["og"]),
+                ("ow", normalised["ow"]),
+                ("s", normalised["s"]),
+                ("H_c", combined),
+            ):
+                kept[name][better] = values[better]
+        best[~candidates] = 0
+        # pixels with no candidate angle keep the first angle's values
+        for name, values in _first_angle(m, maxima, w).items():
+            kept[name][~candidates] = values[~candidates]
+        out.append(
+            ViewHeatmaps(
+                view=view.name,
+                angle_deg=np.asarray(plan.angles_deg, np.float32)[best],
+                angle_index=best.astype(np.int16),
+                H_o=kept["H_o"],
+                H_og=kept["H_og"],
+                H_ow=kept["H_ow"],
+                H_cog=m.H_cog.astype(np.float32),
+                roughness_mm=kept["roughness_mm"],
+                H_s=kept["H_s"],
+                collision=np.take_along_axis(m.collision, best[None], axis=0)[0],
+                candidates=candidates,
+                normalised=Normalised(
+                    og=kept["og"], ow=kept["ow"], cog=cog.astype(np.float32), s=kept["s"]
+                ),
+                H_c=kept["H_c"],
+            )
+        )
+    return tuple(out)
+
+
+_KEPT = ("H_o", "H_og", "H_ow", "roughness_mm", "H_s", "og", "ow", "s", "H_c")
+
+
+def _first_angle(m: AngleMaps, maxima: dict[str, float], w: dict[str, float]) -> dict:
+    raw = {t: m.raw(t, 0) for t in ("og", "ow", "s")}
+    normalised = {t: normalise(raw[t], maxima[t]) for t in ("og", "ow", "s")}
+    normalised["cog"] = normalise(m.H_cog, maxima["cog"])
+    return {
+        "H_o": m.H_o[0],
+        "H_og": raw["og"],
+        "H_ow": raw["ow"],
+        "roughness_mm": m.roughness_mm[0],
+        "H_s": raw["s"],
+        "og": normalised["og"],
+        "ow": normalised["ow"],
+        "s": normalised["s"],
+        "H_c": sum(w[t] * normalised[t] for t in TERMS),
+    }

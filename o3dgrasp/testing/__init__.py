@@ -1,0 +1,18 @@
+"""Builders of test and sample inputs: exact meshes of sheet-metal parts, synthetic scans.
+
+Not part of the pipeline: the tests, ``tools/make_samples.py`` and
+``tools/scan_agreement.py`` use them.
+
+* :mod:`~o3dgrasp.testing.meshes`: outlines, extrusion, revolution, boxes, rigid transforms;
+* :mod:`~o3dgrasp.testing.parts`: the sample parts (``samples/parts/*.stl``) and their
+  default dimensions;
+* :mod:`~o3dgrasp.testing.shapes`: both in one namespace, for tests
+  (``from o3dgrasp.testing import shapes``);
+* :mod:`~o3dgrasp.testing.scans`: synthetic one-sided scans of a mesh, and how a scan's
+  grasps agree with the CAD part's.
+
+Extruding a polygon (every part with a hole or a bent profile) triangulates its caps with
+mapbox-earcut, which only the ``testing`` extra installs
+(``pip install 'o3dgrasp[testing]'``).  It is imported when a polygon is extruded, so every
+module here imports without it, and a builder that needs it says how to install it.
+"""
