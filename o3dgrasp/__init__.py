@@ -17,14 +17,15 @@ instant; Open3D and SciPy load only when geometry is processed.
 
 from __future__ import annotations
 
-import importlib
 import logging
 from typing import TYPE_CHECKING
+
+from ._lazy import lazy_names
 
 if TYPE_CHECKING:  # what IDEs and type checkers see; at run time the names load lazily
     from .errors import InvalidInputError, O3dGraspError, SourceError
     from .gripper import Gripper, load_gripper
-    from .part import Part, load_part
+    from .part import Part, load_bodies, load_part
     from .pipeline import generate_grasps
     from .results import Grasp, GraspResult, GripperResult
     from .selection import rank_grippers
@@ -45,6 +46,7 @@ __all__ = [
     "Weights",
     "__version__",
     "generate_grasps",
+    "load_bodies",
     "load_gripper",
     "load_part",
     "rank_grippers",
@@ -52,6 +54,7 @@ __all__ = [
 
 _WHERE = {
     "load_part": "part",
+    "load_bodies": "part",
     "Part": "part",
     "load_gripper": "gripper",
     "Gripper": "gripper",
@@ -69,14 +72,4 @@ _WHERE = {
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_names(globals(), _WHERE, __all__)

@@ -27,6 +27,7 @@ __all__ = [
     "known_keys",
     "number",
     "positive",
+    "rigid_transform",
     "vector",
 ]
 
@@ -145,3 +146,45 @@ def finite_rows(points: np.ndarray, *, where: str, what: str) -> np.ndarray:
             f"(first at index {int(np.flatnonzero(bad)[0])})"
         )
     return points
+
+
+#: How far a rotation may be from orthonormal: decimals rounded in a file (cos 45° = 0.7071068).
+_ORTHONORMAL_TOLERANCE = 1e-6
+
+
+def rigid_transform(name: str, value: object, *, where: str | None = None) -> np.ndarray:
+    """A (4, 4) float64 rigid transform from a row-major list of 4 rows of 4 numbers.
+
+    The rotation (the upper left 3 x 3) must be orthonormal with determinant +1 within
+    1e-6, so that rounded decimals pass (such a rotation is replaced by the nearest exact
+    one; an exact one is kept as it is), and the last row must be (0, 0, 0, 1).
+    """
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    rows = value if isinstance(value, list | tuple) else None
+    if rows is None or len(rows) != 4 or not all(isinstance(r, list | tuple) for r in rows):
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}` must be a 4 x 4 matrix: a list of 4 rows of 4 numbers, "
+            f"got {value!r}"
+        )
+    m = np.array([vector(f"{name} row {i + 1}", r, 4, where=where) for i, r in enumerate(rows)])
+    if not np.allclose(m[3], (0.0, 0.0, 0.0, 1.0), rtol=0.0, atol=1e-12):
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}` must end with the row [0, 0, 0, 1], got {m[3].tolist()}"
+        )
+    r = m[:3, :3]
+    error = float(np.abs(r.T @ r - np.eye(3)).max())
+    if np.linalg.det(r) < 0 or error > _ORTHONORMAL_TOLERANCE:
+        what = (
+            "a reflection (determinant -1)"
+            if np.linalg.det(r) < 0
+            else f"off orthonormal by {error:.2g}"
+        )
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}` must be a rigid transform: its rotation (the upper "
+            f"left 3 x 3) is {what}"
+        )
+    if error > 1e-12:
+        m[:3, :3] = Rotation.from_matrix(r).as_matrix()
+    return m

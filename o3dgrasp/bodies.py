@@ -149,7 +149,7 @@ def _nest(
     owner = np.full(pieces.count, -1)
     scenes: dict = {}  # body -> (pieces it had, its ray-casting scene)
     for p in order:
-        host = _container(vertices, tri, pieces, p, members=members, scenes=scenes)
+        host = _container(vertices, tri, pieces, piece=p, members=members, scenes=scenes)
         if host is None:
             owner[p] = len(members)
             members.append([p])
@@ -224,21 +224,21 @@ def _pieces(
 
 
 def _container(
-    vertices: np.ndarray, tri: np.ndarray, pieces: _Pieces, p: int, *, members, scenes
+    vertices: np.ndarray, tri: np.ndarray, pieces: _Pieces, *, piece: int, members, scenes
 ) -> int | None:
-    """The body whose material holds every tested vertex of piece *p*, if any."""
+    """The body whose material holds every tested vertex of piece *piece*, if any."""
     if not members:
         return None
     outer = np.array([body[0] for body in members])
     candidates = np.flatnonzero(
         pieces.closed[outer]
         & (pieces.volume[outer] > 0)
-        & np.all(pieces.lo[outer] <= pieces.lo[p], axis=1)
-        & np.all(pieces.hi[outer] >= pieces.hi[p], axis=1)
+        & np.all(pieces.lo[outer] <= pieces.lo[piece], axis=1)
+        & np.all(pieces.hi[outer] >= pieces.hi[piece], axis=1)
     )
     if len(candidates) == 0:
         return None
-    mine = np.unique(tri[pieces.label == p].reshape(-1))
+    mine = np.unique(tri[pieces.label == piece].reshape(-1))
     if len(mine) > _SAMPLE_VERTICES:
         mine = mine[np.linspace(0, len(mine) - 1, _SAMPLE_VERTICES).astype(np.int64)]
     for b in candidates:

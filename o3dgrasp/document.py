@@ -17,10 +17,11 @@ from .grasps import quaternion_xyzw
 from .settings import describe
 
 if TYPE_CHECKING:
+    from .bin import PickResult
     from .gripper import Gripper
     from .results import GraspResult
 
-__all__ = ["clean", "document_bytes", "dumps", "result_to_dict"]
+__all__ = ["clean", "document_bytes", "dumps", "picks_bytes", "picks_to_dict", "result_to_dict"]
 
 
 def clean(value):
@@ -128,6 +129,10 @@ def result_to_dict(result: GraspResult) -> dict:
         }
         columns = {key: _rounded(value) for key, value in columns.items()}
         pad_overlaps = _rounded(np.array([g.pad_overlaps for g in grasps]))
+        tolerance = {
+            key: _rounded(_floats([getattr(g, key) for g in grasps]))
+            for key in ("tolerance_mm", "tolerance_deg")
+        }
         weight = clean(result.part_weight_n)
         symmetry = clean(r.symmetry_deg)
         return [
@@ -144,6 +149,7 @@ def result_to_dict(result: GraspResult) -> dict:
                 ],
                 "part_weight_n": weight,
                 "holds": g.holds,
+                **{key: values[i] for key, values in tolerance.items()},
             }
             for i, g in enumerate(grasps)
         ]
@@ -153,6 +159,7 @@ def result_to_dict(result: GraspResult) -> dict:
         "units": part.units,
         "part": {
             "path": part.path,
+            "body": part.body or None,
             "center_of_gravity": part.center_of_gravity_mm * scale,
             "bbox_min": lo * scale,
             "bbox_max": hi * scale,
@@ -196,18 +203,20 @@ def result_to_dict(result: GraspResult) -> dict:
     return doc
 
 
-def dumps(document: dict) -> str:
+def dumps(document: dict, *, one_per_line: tuple[str, ...] = ("grasps",)) -> str:
     """JSON text: indented, except that each entry of a ``grasps`` list sits on one line.
 
     One grasp per line keeps files of thousands of grasps readable and diffable, and lets
     the C encoder do the bulk of the work (Python's indenting encoder is ~10x slower).
+    *one_per_line* names the lists written that way (a picks document's ``free``).
     """
     lists: list[list] = []
 
     def mark(value):
         if isinstance(value, dict):
             return {
-                k: (_placeholder(lists, v) if k == "grasps" else mark(v)) for k, v in value.items()
+                k: (_placeholder(lists, v) if k in one_per_line else mark(v))
+                for k, v in value.items()
             }
         if isinstance(value, list):
             return [mark(v) for v in value]
@@ -229,3 +238,47 @@ def _placeholder(lists: list[list], grasps: list) -> str:
 def document_bytes(result: GraspResult) -> bytes:
     """The JSON document of *result* as the bytes ``o3dgrasp grasp --out`` writes."""
     return dumps(result_to_dict(result)).encode("utf-8")
+
+
+def picks_to_dict(result: PickResult) -> dict:
+    """The picks document of a bin check (``o3dgrasp pick --out``, docs/formats.md).
+
+    Lengths in the units of ``POSES.json``; per instance its free grasps in order and its
+    rejections per reason; ``order`` the instances to pick, best first.
+    """
+    from .settings import UNITS_TO_MM
+
+    scene = result.scene
+    scale = 1.0 / UNITS_TO_MM[scene.units]
+    instances = []
+    for inst, picks in zip(scene.instances, result.instances, strict=True):
+        k = picks.free
+        grasp, pre = picks.world_from_tcp[k].copy(), picks.pre_grasp[k].copy()
+        grasp[:, :3, 3] *= scale
+        pre[:, :3, 3] *= scale
+        grasp, pre = _rounded(grasp), _rounded(pre)
+        tilt, score = _rounded(picks.tilt_deg[k]), _rounded(inst.score[k])
+        names = [inst.grippers[j].name for j in inst.gripper_index[k]]
+        ranks = inst.rank[k].tolist()
+        free = [
+            {
+                "grasp_rank": ranks[n],
+                "gripper": names[n],
+                "world_from_tcp": grasp[n],
+                "pre_grasp": pre[n],
+                "tilt_deg": tilt[n],
+                "score": score[n],
+            }
+            for n in range(len(k))
+        ]
+        instances.append({"id": inst.id, "free": free, "rejected": picks.rejected()})
+    return {
+        "units": scene.units,
+        "order": [scene.instances[i].id for i in result.order],
+        "instances": instances,
+    }
+
+
+def picks_bytes(result: PickResult) -> bytes:
+    """The picks document as the bytes ``o3dgrasp pick --out`` writes (one free grasp a line)."""
+    return dumps(picks_to_dict(result), one_per_line=("free",)).encode("utf-8")

@@ -14,13 +14,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import clearance
 from . import heatmaps as hm
 from .contact import pad_overlaps_at
 from .errors import InvalidInputError
 from .gripper import AnglePlan, Gripper
 from .part import Part
 from .projection import View
-from .results import TERMS, Normalised, ViewHeatmaps
+from .results import TERMS, GoodAnchors, Normalised, ViewHeatmaps
 from .settings import Settings, Weights
 
 __all__ = [
@@ -82,7 +83,8 @@ class AngleMaps:
     overlap counts ``H_o`` (A, H, W) float32 (exact below 2**24), the roughness
     ``roughness_mm`` (A, H, W) float32 and ``collision`` (A, H, W) bool; the other maps
     of an angle are derived when asked for (:meth:`raw`, :meth:`candidates`).  ``H_cog``
-    (H, W) does not depend on the angle.
+    (H, W) does not depend on the angle.  ``good`` packs, per angle, where the overlap
+    threshold holds without collision (one bit per angle and pad, for the pose tolerance).
     """
 
     H_o: np.ndarray
@@ -93,6 +95,7 @@ class AngleMaps:
     valid_pixels: int
     footprint_pixels: np.ndarray
     compliance_mm: float
+    good: GoodAnchors | None = None
 
     @property
     def angles(self) -> int:
@@ -144,7 +147,13 @@ def angle_maps(
     # of a view whose heights span less), the FFT counts are the contact counts already.
     stepped_view = settings.overlap_mode == "contact" and height_range > gripper.compliance_mm
     overlap, roughness, collision = [], [], []
-    for pads, footprint in zip(plan.pad_footprints, plan.footprints, strict=True):
+    body_hits = None
+    if plan.body_footprints is not None:
+        body_hits = clearance.body_collisions(
+            view.mask, view.height_mm, plan.body_footprints, lower_mm=plan.body_lower_mm
+        )
+    good = _good_bits(view, plan, switchable=gripper.switchable)
+    for a, (pads, footprint) in enumerate(zip(plan.pad_footprints, plan.footprints, strict=True)):
         if gripper.switchable:
             # Per-pad counts; only pads with enough of their area on material are on.
             counts = np.rint(
@@ -176,6 +185,14 @@ def angle_maps(
                     view.mask, view.height_mm, footprint, compliance_mm=gripper.compliance_mm
                 )
             )
+        if body_hits is not None:
+            collision[-1] |= body_hits[a]
+        if gripper.switchable:
+            ok = on
+        else:  # the whole footprint, covered but for its max_open_fraction
+            needed = (1.0 - gripper.max_open_fraction) * float(plan.footprint_pixels[a])
+            ok = (overlap[-1] >= needed - 1e-9)[None]
+        _set_bits(good, a, ok & (view.mask & ~collision[-1]))
     if settings.cog_mode == "projection":
         cog_xy = hm.pixel_centroid_xy_mm(view.mask, pixel_size_mm=px)
     else:
@@ -189,7 +206,24 @@ def angle_maps(
         valid_pixels=view.valid_pixels,
         footprint_pixels=plan.footprint_pixels.astype(np.float64),
         compliance_mm=gripper.compliance_mm,
+        good=good,
     )
+
+
+def _good_bits(view: View, plan: AnglePlan, *, switchable: bool) -> GoodAnchors:
+    """An empty :class:`GoodAnchors` for *plan* on *view*: a bit per pad (switchable) or
+    per footprint, per angle."""
+    pads = plan.pad_footprints.shape[1] if switchable else 1
+    count = len(plan.angles_deg) * pads
+    bits = np.zeros(((count + 7) // 8, *view.shape), np.uint8)
+    return GoodAnchors(bits, len(plan.angles_deg), pads)
+
+
+def _set_bits(good: GoodAnchors, angle: int, ok: np.ndarray) -> None:
+    """Write the (P, H, W) bool *ok* of one angle into *good*'s bits, in place."""
+    for p, layer in enumerate(ok):
+        i = angle * good.pads + p
+        good.bits[i // 8] |= layer.astype(np.uint8) << np.uint8(i % 8)
 
 
 def _contact_counts(
@@ -328,6 +362,7 @@ def fuse(
                     og=kept["og"], ow=kept["ow"], cog=cog.astype(np.float32), s=kept["s"]
                 ),
                 H_c=kept["H_c"],
+                good_anchors=m.good,
             )
         )
     return tuple(out)

@@ -18,6 +18,7 @@ from .holding import HOLDS_NOT, HOLDS_UNKNOWN, Load, holding
 from .projection import View
 from .results import CellPicks, Grasp, ViewHeatmaps
 from .settings import Settings
+from .tolerance import grasp_tolerances
 
 __all__ = [
     "bbox_center_mm",
@@ -235,8 +236,9 @@ def ranked_grasps(
     load: Load,
     settings: Settings,
 ) -> tuple[Grasp, ...]:
-    """The kept picks of all views as posed grasps with their pads and holding, ranked:
-    the ones that hold first, then by score (then view, row, col)."""
+    """The kept picks of all views as posed grasps with their pads, holding and pose
+    tolerance, ranked: the ones that hold first, then by score (then view, row, col).
+    Grasps whose ``tolerance_mm`` is below ``settings.min_tolerance_mm`` are dropped."""
     view_of = np.concatenate([np.full(np.count_nonzero(p.kept), i) for i, p in enumerate(cells)])
     rows = np.concatenate([p.rows[p.kept] for p in cells])
     cols = np.concatenate([p.cols[p.kept] for p in cells])
@@ -282,8 +284,19 @@ def ranked_grasps(
         pixel_size_mm=settings.pixel_size_mm,
         load=load,
     )
+    tol_mm, tol_deg = grasp_tolerances(
+        [m.good_anchors for m in maps],
+        view_of,
+        (rows, cols),
+        angle_index=angle_index,
+        angles_deg=plan.angles_deg,
+        period_deg=plan.symmetry_deg,
+        pixel_size_mm=settings.pixel_size_mm,
+    )
     # Known not to hold last; with the mass unknown, the others by score alone.
     order = np.lexsort((cols, rows, view_of, -scores, held.holds == HOLDS_NOT))
+    if settings.min_tolerance_mm > 0:  # NaN (not computed) is never below it
+        order = order[~(tol_mm[order] < settings.min_tolerance_mm)]
     order = order[: settings.max_grasps]
     footprint_px = plan.footprint_pixels
     valid = [v.valid_pixels for v in views]
@@ -312,6 +325,8 @@ def ranked_grasps(
                 safety_factor=_known(held.safety[k]),
                 peel_safety=_known(held.peel_safety[k]),
                 holds=None if held.holds[k] == HOLDS_UNKNOWN else bool(held.holds[k]),
+                tolerance_mm=_known(tol_mm[k]),
+                tolerance_deg=_known(tol_deg[k]),
             )
         )
     return tuple(grasps)

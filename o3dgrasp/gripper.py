@@ -18,6 +18,7 @@ import numpy as np
 
 from . import _checks
 from .errors import InvalidInputError, SourceError
+from .gripper_body import BodyElement, body_elements, body_plan, body_symmetric
 
 __all__ = [
     "DEFAULT_ANGLE_STEP_DEG",
@@ -71,6 +72,7 @@ _TOP_KEYS = {
     "tool_length",
     "approach_distance",
     "retreat_distance",
+    "body",  # [[body]]: what stands above the contact surface (gripper_body.py)
 }
 _PAD_KEYS = {
     "circle": {"shape", "diameter", "x", "y"},
@@ -177,6 +179,8 @@ class Gripper:
         The straight moves along the approach axis before the grasp (from the pre-grasp
         pose, the TCP backed off by this along -approach) and after it (back out along
         -approach).
+    body : tuple of BodyElement
+        What stands above the contact surface (:mod:`~o3dgrasp.gripper_body`); empty: none.
     """
 
     name: str
@@ -198,11 +202,13 @@ class Gripper:
     flange_from_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
     approach_distance_mm: float = DEFAULT_APPROACH_DISTANCE_MM
     retreat_distance_mm: float = DEFAULT_RETREAT_DISTANCE_MM
+    body: tuple[BodyElement, ...] = ()
 
     @property
     def files(self) -> tuple[str, ...]:
         """The files this gripper was read from (its TOML and, for a mesh gripper, the mesh)."""
-        return tuple(f for f in (self.path, self.mesh_path) if f and f != "<memory>")
+        files = (self.path, self.mesh_path, *dict.fromkeys(e.path for e in self.body))
+        return tuple(f for f in files if f and f != "<memory>")
 
     @property
     def pad_count(self) -> int:
@@ -275,6 +281,8 @@ class Gripper:
         tolerance = 0.5 * max(int(edge.sum()), 1)
 
         def symmetric(angle: float) -> bool:
+            if self.body and not body_symmetric(self.body, angle):
+                return False
             return int(np.count_nonzero(self.footprint(pixel, angle) ^ base)) <= tolerance
 
         if all(symmetric(a) for a in _CONTINUOUS_PROBES_DEG):
@@ -317,12 +325,16 @@ class AnglePlan:
     ``pad_footprints`` is (A, P, k, k) bool: pad p at angle a; ``rim_footprints`` the
     same for each pad's rim (its pixels within the rim width of its outline, at least its
     outermost ring); ``symmetry_deg`` the footprint's rotational symmetry (0: any angle).
+    With a body (:func:`~o3dgrasp.gripper_body.body_plan`), ``body_footprints`` (A, E, kb,
+    kb) bool and ``body_lower_mm`` (E,) its elements' footprints and lower faces.
     """
 
     angles_deg: tuple[float, ...]
     symmetry_deg: float
     pad_footprints: np.ndarray
     rim_footprints: np.ndarray
+    body_footprints: np.ndarray | None = None
+    body_lower_mm: np.ndarray | None = None
 
     @property
     def footprints(self) -> np.ndarray:
@@ -372,7 +384,8 @@ def angle_plan(
             f"{int(fewest[i])} pixels, too few for its overlap and smoothness (at least "
             f"{MIN_PAD_PIXELS}): use --pixel-size {_coarsest_pixel(gripper, angles):g} or less"
         )
-    return AnglePlan(angles, symmetry, pads, _rims(pads, gripper.rim_width_mm / px))
+    body = body_plan(gripper.body, angles, pixel_size_mm=px, floor_mm=gripper.compliance_mm)
+    return AnglePlan(angles, symmetry, pads, _rims(pads, gripper.rim_width_mm / px), **body)
 
 
 def _rims(pad_footprints: np.ndarray, width_px: float) -> np.ndarray:
@@ -445,6 +458,7 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
         raise InvalidInputError(f"{path}: `kind` must be one of {', '.join(KINDS)}; got {kind!r}")
     compliance = _checks.positive("compliance", data.get("compliance", 1.0), where=path)
     common = {"path": path, **_holding_keys(path, kind, data), **_robot_keys(path, data)}
+    common.update(body_elements(data, path=path))
     has_pads, has_mesh = "pads" in data, "mesh" in data
     if has_pads == has_mesh:
         raise InvalidInputError(
@@ -555,7 +569,7 @@ def _robot_keys(path: str, data: dict) -> dict:
         length = _checks.number("tool_length", data["tool_length"], low=0.0, where=path)
         out["flange_from_tcp"] = flange_from_tool_length(length)
     elif "flange_from_tcp" in data:
-        out["flange_from_tcp"] = rigid_transform(
+        out["flange_from_tcp"] = _checks.rigid_transform(
             "flange_from_tcp", data["flange_from_tcp"], where=path
         )
     for key, default in (
@@ -571,46 +585,6 @@ def flange_from_tool_length(length_mm: float) -> np.ndarray:
     t = np.eye(4)
     t[2, 3] = length_mm
     return t
-
-
-#: How far a rotation's columns may be from orthonormal (rounded decimals in a file).
-_ORTHONORMAL_TOLERANCE = 1e-6
-
-
-def rigid_transform(name: str, value: object, *, where: str | None = None) -> np.ndarray:
-    """A 4 x 4 rigid transform from a row-major list of 4 rows of 4 numbers.
-
-    The rotation must be orthonormal with determinant +1 (within 1e-6, so that rounded
-    decimals pass; such a rotation is replaced by the nearest exact one) and the last row
-    must be (0, 0, 0, 1).
-    """
-    from scipy.spatial.transform import Rotation
-
-    prefix = f"{where}: " if where else ""
-    rows = value if isinstance(value, list | tuple) else None
-    if rows is None or len(rows) != 4 or not all(isinstance(r, list | tuple) for r in rows):
-        raise InvalidInputError(
-            f"{prefix}`{name}` must be a 4 x 4 matrix: a list of 4 rows of 4 numbers, got {value!r}"
-        )
-    m = np.array([_checks.vector(f"{name} row {i + 1}", r, 4, where=where)
-                  for i, r in enumerate(rows)])
-    if not np.allclose(m[3], (0.0, 0.0, 0.0, 1.0), rtol=0.0, atol=1e-12):
-        raise InvalidInputError(
-            f"{prefix}`{name}` must end with the row [0, 0, 0, 1], got {m[3].tolist()}"
-        )
-    r = m[:3, :3]
-    error = float(np.abs(r.T @ r - np.eye(3)).max())
-    if error > _ORTHONORMAL_TOLERANCE or np.linalg.det(r) < 0:
-        what = "a reflection (determinant -1)" if np.linalg.det(r) < 0 else (
-            f"off orthonormal by {error:.2g}"
-        )
-        raise InvalidInputError(
-            f"{prefix}`{name}` must be a rigid transform: its rotation (the upper left "
-            f"3 x 3) is {what}"
-        )
-    if error > 1e-12:  # keep exact input exact; snap rounded decimals onto a rotation
-        m[:3, :3] = Rotation.from_matrix(r).as_matrix()
-    return m
 
 
 def _check_disjoint(gripper: Gripper) -> None:

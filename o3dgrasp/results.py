@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 __all__ = [
     "TERMS",
     "CellPicks",
+    "GoodAnchors",
     "Grasp",
     "GraspResult",
     "GripperResult",
@@ -61,6 +62,36 @@ class Normalised:
 
 
 @dataclass(frozen=True, slots=True)
+class GoodAnchors:
+    """Where a grasp keeps its overlap threshold and is collision-free, per angle and pad.
+
+    ``bits`` (B, H, W) uint8 holds one bit per (angle a, pad p), bit ``i = a * pads + p``
+    in byte ``i // 8`` at bit ``i % 8``: set at pixel (r, c) when, with the TCP there at
+    angle index a, the anchor is on the part, nothing collides (pads and body) and pad p
+    meets its threshold.  A switchable gripper has one bit per pad (its
+    ``pad_min_overlap``); any other gripper one bit for its whole footprint (covered to
+    at least ``1 - max_open_fraction``: fully, by default).  Filled by
+    :func:`~o3dgrasp.fusion.angle_maps`, read by :mod:`~o3dgrasp.tolerance`.
+    """
+
+    bits: np.ndarray
+    angles: int
+    pads: int
+
+    def at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """(n, A, P) bool: every bit at the pixels (rows, cols)."""
+        count = self.angles * self.pads
+        flat = np.unpackbits(self.bits[:, rows, cols], axis=0, count=count, bitorder="little")
+        return flat.T.reshape(len(rows), self.angles, self.pads).astype(bool)
+
+    def layer(self, angle: int, pad: int) -> np.ndarray:
+        """(H, W) bool: where pad *pad* meets its threshold at angle index *angle* (and
+        nothing collides)."""
+        i = angle * self.pads + pad
+        return np.bitwise_and(self.bits[i // 8], np.uint8(1 << (i % 8))) != 0
+
+
+@dataclass(frozen=True, slots=True)
 class ViewHeatmaps:
     """One gripper's heatmaps on one view's grid, all (H, W), at each pixel's best angle.
 
@@ -88,6 +119,8 @@ class ViewHeatmaps:
         all kept views and angles (H~_s = H_s).
     H_c : (H, W) float32
         The combined heatmap, eq. 4.
+    good_anchors : GoodAnchors or None
+        Per angle, where a grasp keeps its overlap threshold (for the pose tolerance).
     """
 
     view: str
@@ -103,6 +136,7 @@ class ViewHeatmaps:
     candidates: np.ndarray
     normalised: Normalised
     H_c: np.ndarray
+    good_anchors: GoodAnchors | None = None
 
     def raw(self, term: str) -> np.ndarray:
         """The un-normalised heatmap of an eq. 4 term (``"og"`` -> :attr:`H_og`)."""
@@ -172,6 +206,12 @@ class Grasp:
     holds : bool or None
         Some working pad seals and both safety factors reach ``min_safety``; None when the
         mass is unknown and some pad seals (whether it holds cannot be judged).
+    tolerance_mm : float or None
+        The largest in-plane TCP offset, any direction, that keeps the overlap threshold
+        and no collision (:mod:`~o3dgrasp.tolerance`); None when it was not computed.
+    tolerance_deg : float or None
+        The same for a rotation about the approach axis, either way; None for a footprint
+        that is a circle about the TCP (``symmetry_deg`` 0: any rotation is the same).
     """
 
     rank: int
@@ -192,6 +232,8 @@ class Grasp:
     safety_factor: float | None = None
     peel_safety: float | None = None
     holds: bool | None = None
+    tolerance_mm: float | None = None
+    tolerance_deg: float | None = None
 
     @property
     def position_mm(self) -> np.ndarray:

@@ -112,6 +112,7 @@ _RANGES = {
     "mass_kg": (0.0, True, math.inf),
     "accel_m_s2": (0.0, False, math.inf),
     "min_safety": (0.0, False, math.inf),
+    "min_tolerance_mm": (0.0, False, math.inf),
 }
 _OPTIONAL = {"angle_step_deg", "mass_kg"}
 
@@ -161,6 +162,9 @@ class Settings:
     min_safety : float
         Grasps whose safety factor is below this are flagged ``holds = False`` and ranked
         after the ones that hold.
+    min_tolerance_mm : float
+        Grasps whose pose tolerance (the TCP offset they survive, ``Grasp.tolerance_mm``)
+        is below this are dropped; 0 keeps every grasp.
     """
 
     pixel_size_mm: float = 1.0
@@ -178,6 +182,7 @@ class Settings:
     mass_kg: float | None = None
     accel_m_s2: float = 0.0
     min_safety: float = 2.0
+    min_tolerance_mm: float = 0.0
 
     def __post_init__(self) -> None:
         for name, (low, low_open, high) in _RANGES.items():
@@ -229,4 +234,5 @@ def describe(settings: Settings) -> dict:
         "mass_kg": settings.mass_kg,
         "accel_m_s2": settings.accel_m_s2,
         "min_safety": settings.min_safety,
+        "min_tolerance_mm": settings.min_tolerance_mm,
     }

@@ -369,3 +369,26 @@ def test_the_same_scan_gives_byte_identical_grasps(plate_scan, tmp_path):
     for out in outs:
         assert main(["-q", "grasp", path, "-g", gripper, "--mass", "0.1", "--out", str(out)]) == 0
     assert outs[0].read_bytes() == outs[1].read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        # coordinates near 1e38 (a flipped float), then a span no grid can hold
+        (lambda rng: rng.uniform(0, 100, (3000, 3)) * 1e36, "the points span"),
+        # every point on one line: no surface
+        (
+            lambda rng: np.stack([rng.uniform(0, 100, 3000), np.zeros(3000), np.zeros(3000)], 1),
+            "",
+        ),
+    ],
+)
+def test_degenerate_clouds_are_one_line_errors(tmp_path, capsys, make, words):
+    from o3dgrasp.cli import main
+
+    path = tmp_path / "bad.npy"
+    np.save(path, make(np.random.default_rng(3)))
+    code = main(["-q", "grasp", str(path), "-g", "samples/grippers/pad_small.toml", "--mass", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("o3dgrasp: error: ") and err.count("\n") == 1, err
+    assert "bad.npy" in err and words in err

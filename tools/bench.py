@@ -12,6 +12,19 @@ scipy.fft use every core (``os.cpu_count()``, printed with the table).
 The STEP section loads two generated STEP files (tools/make_step_samples.py, cached in
 /tmp): a single part of about 60 kB and a plate with 440 drilled holes (880 cylindrical
 faces), each with ``load_part`` in a fresh process after the imports.
+
+    python tools/bench.py --batch            # only the catalogue section (o3dgrasp batch)
+
+The catalogue section builds a catalogue of the sample STL parts and generated variants
+(in /tmp, not committed) and times, with two grippers: a shell loop of ``o3dgrasp grasp``
+processes, ``o3dgrasp batch`` with 2 and 1 workers, a re-run with nothing changed, and the
+engine's overhead per part against the same work in a plain loop in one process.
+
+    python tools/bench.py --pick             # only the bin-picking section (o3dgrasp pick)
+
+The bin-picking section drops 10 sample parts into a bin (o3dgrasp.testing.bins, cached in
+/tmp), scans it at 1 point/mm², gives each part 1,000 grasps and times ``check_picks`` (every
+grasp of every instance) in a process that has loaded the scene.
 """
 
 from __future__ import annotations
@@ -43,6 +56,28 @@ PANELS = ((300, 200, 1.0), (600, 400, 1.0), (1200, 800, 1.0), (1500, 1000, 1.0),
 #: STEP files of the STEP section: name -> (holes per row, rows) of a drilled plate.
 STEP_FILES = {"single part, 9 holes": (3, 3), "plate with 440 holes": (22, 20)}
 STEP_DIR = Path(tempfile.gettempdir()) / "o3dgrasp-bench"
+BATCH_BEGIN, BATCH_END = "<!-- bench-batch:begin -->", "<!-- bench-batch:end -->"
+#: The catalogue section: the sample STL parts plus this many generated variants.
+BATCH_DIR = Path(tempfile.gettempdir()) / "o3dgrasp-bench" / "catalogue"
+BATCH_VARIANTS = 40
+BATCH_GRIPPERS = ("pad_small", "pad_large")
+#: The catalogue section's pixel: small parts, where a shell loop's start-up (importing
+#: Open3D, ~0.8 s a process) is most of each run, the case a catalogue engine is for.
+BATCH_PIXEL_MM = 2.0
+#: What a Dask worker process runs with (distributed.nanny.pre-spawn-environ): one thread
+#: per library, so that N workers on N cores do not oversubscribe them.
+DASK_WORKER_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MALLOC_TRIM_THRESHOLD_": "65536",
+}
+PICK_BEGIN, PICK_END = "<!-- bench-pick:begin -->", "<!-- bench-pick:end -->"
+#: The bin-picking section: 10 random parts, 1,000 grasps each, for each of these grippers.
+PICK_DIR = Path(tempfile.gettempdir()) / "o3dgrasp-bench"
+PICK_GRIPPERS = ("pad_small", "cups_4")
+PICK_PARTS = ("hex_plate", "rect_plate_slots", "ribbed_plate", "l_bracket")
+PICK_BOX = "0,0,0,450,330,150"
 
 
 @dataclass(frozen=True)
@@ -248,10 +283,13 @@ def step_table(step: dict, runs: int) -> str:
     return "\n".join(lines)
 
 
-def _child(args: list[str]) -> tuple[float, float, str]:
+def _child(args: list[str], *, env: dict | None = None) -> tuple[float, float, str]:
     """Run a command; return (wall seconds, peak RSS in MB, stdout)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    proc = subprocess.Popen(
+        args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
+        env=None if env is None else {**os.environ, **env},
+    )
     out, err = proc.communicate()
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
@@ -409,6 +447,270 @@ def panel_sweep(runs: int) -> str:
     return "\n".join(lines)
 
 
+def make_catalogue() -> Path:
+    """The catalogue section's folder: the sample STL parts and BATCH_VARIANTS variants of
+    them (plates with holes, brackets, ribbed plates, strips of other sizes), in /tmp."""
+    import numpy as np
+
+    stamp = BATCH_DIR / f".made-{BATCH_VARIANTS}"
+    if stamp.exists():
+        return BATCH_DIR
+    sys.path.insert(0, str(ROOT / "tools"))
+    from make_samples import write_stl
+
+    from o3dgrasp.testing import shapes
+
+    BATCH_DIR.mkdir(parents=True, exist_ok=True)
+    for f in sorted(PARTS.glob("*.stl")):
+        (BATCH_DIR / f.name).write_bytes(f.read_bytes())
+    rng = np.random.default_rng(14)
+    for k in range(BATCH_VARIANTS):
+        kind = ("plate", "bracket", "ribbed", "strip")[k % 4]
+        w, h = float(rng.uniform(120, 320)), float(rng.uniform(80, 220))
+        if kind == "plate":
+            holes = [(w * fx, h * fy, float(rng.uniform(8, 0.25 * min(w, h))))
+                     for fx, fy in ((0.25, 0.3), (0.7, 0.65), (0.45, 0.75))[: 1 + k % 3]]
+            mesh = shapes.plate_with_holes((w, h), holes=holes, segments=32)
+        elif kind == "bracket":
+            mesh = shapes.l_bracket(length_mm=h, base_mm=0.4 * w, flange_mm=float(rng.uniform(30, 70)))
+        elif kind == "ribbed":
+            mesh = shapes.ribbed_plate(size_xy=(w, h), rib_positions_mm=(0.3 * w, 0.7 * w))
+        else:
+            mesh = shapes.narrow_strip(size_xy=(w, float(rng.uniform(20, 40))))
+        write_stl(BATCH_DIR / f"variant_{k:02d}_{kind}.stl", *mesh)
+    stamp.write_text("")
+    return BATCH_DIR
+
+
+def _batch_parts() -> list[Path]:
+    return sorted(make_catalogue().glob("*.stl"))
+
+
+def batch_loop_worker(pixel_mm: float) -> dict:
+    """The plain loop: every part through the pipeline in this process, with the outputs
+    `o3dgrasp batch` makes (JSON, index picture), imports included as a worker's are."""
+    t0 = time.perf_counter()
+    from o3dgrasp._files import write_atomic
+    from o3dgrasp.cli.batch import render_part
+    from o3dgrasp.gripper import load_gripper
+    from o3dgrasp.part import load_part
+    from o3dgrasp.pipeline import generate_grasps
+    from o3dgrasp.settings import Settings
+
+    grippers = [load_gripper(GRIPPERS / f"{g}.toml") for g in BATCH_GRIPPERS]
+    out = Path(tempfile.mkdtemp(prefix="o3dgrasp-bench-loop-"))
+    parts = _batch_parts()
+    for f in parts:
+        part = load_part(str(f), pixel_size_mm=pixel_mm)
+        result = generate_grasps(part, grippers, Settings(pixel_size_mm=pixel_mm))
+        files = render_part(result)
+        write_atomic(out / f"{f.stem}.json", files["json"])
+        write_atomic(out / f"{f.stem}.png", files["picture"])
+    return {"loop_s": time.perf_counter() - t0, "parts": len(parts)}
+
+
+def batch_api_worker(pixel_mm: float) -> dict:
+    """The engine's cost: a 1-worker cluster started and stopped with nothing to do, then the
+    same catalogue through `run_catalogue` on a 1-worker cluster, files written."""
+    from o3dgrasp.batch import CatalogueWriter, ClusterOptions, Engine, run_catalogue
+    from o3dgrasp.batch.engine import Call
+    from o3dgrasp.cli.batch import render_part
+    from o3dgrasp.settings import Settings
+
+    t0 = time.perf_counter()
+    with Engine(ClusterOptions(workers=1)) as engine:
+        list(engine.run([Call(0, int, ("1",))]))
+    empty_s = time.perf_counter() - t0
+    writer = CatalogueWriter(tempfile.mkdtemp(prefix="o3dgrasp-bench-api-"))
+    grippers = [str(GRIPPERS / f"{g}.toml") for g in BATCH_GRIPPERS]
+    t0 = time.perf_counter()
+    n, work_s = 0, 0.0
+    for o in run_catalogue(str(make_catalogue()), grippers, Settings(pixel_size_mm=pixel_mm),
+                           render=render_part, cluster=ClusterOptions(workers=1)):
+        writer.write_part(o.row.part, o.files)
+        n += o.row.status == "ok"
+        work_s += o.row.seconds  # on the worker: reading, the pipeline, drawing
+    return {"empty_s": empty_s, "batch_s": time.perf_counter() - t0, "ok": n, "work_s": work_s}
+
+
+def _timed(args: list[str]) -> tuple[float, float]:
+    """Run a command; return (wall seconds, CPU seconds of it and its waited-for children)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=ROOT)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    if os.waitstatus_to_exitcode(status) != 0:
+        err = proc.stderr.read().decode()
+        raise SystemExit(f"benchmark command failed: {' '.join(args)}\n{err}")
+    return wall, usage.ru_utime + usage.ru_stime
+
+
+def batch_section(pixel_mm: float = BATCH_PIXEL_MM, runs: int = 2) -> str:
+    """Catalogue runs: shell loop vs `o3dgrasp batch` (2 and 1 workers), re-run, overhead.
+
+    The batch and overhead runs are repeated *runs* times, taking turns, and the fastest of
+    each is kept (other jobs on the machine only ever make a run slower); the shell loop,
+    the longest, runs once.
+    """
+    parts = _batch_parts()
+    n = len(parts)
+    load = os.getloadavg()[0]
+    grippers = [a for g in BATCH_GRIPPERS for a in ("-g", str(GRIPPERS / f"{g}.toml"))]
+    grippers += ["--pixel-size", str(pixel_mm)]
+    scratch = Path(tempfile.mkdtemp(prefix="o3dgrasp-bench-batch-"))
+    shell_s = shell_cpu = 0.0
+    for f in parts:
+        wall, cpu = _timed([sys.executable, "-m", "o3dgrasp", "-q", "grasp", str(f), *grippers,
+                            "--out", str(scratch / f"{f.stem}.json")])
+        shell_s, shell_cpu = shell_s + wall, shell_cpu + cpu
+
+    def batch(workers: int, *extra: str) -> tuple[float, float]:
+        return _timed([sys.executable, "-m", "o3dgrasp", "-q", "batch", str(BATCH_DIR),
+                       *grippers, "--out-dir", str(scratch / "out"), "--workers", str(workers),
+                       *extra])
+
+    pixel = ["--batch-pixel", str(pixel_mm)]
+    twos, ones, reruns, loops, single, apis = [], [], [], [], [], []
+    loop_cmd = [sys.executable, __file__, "--batch-loop", *pixel]
+    for _ in range(runs):
+        twos.append(batch(2, "--force"))
+        reruns.append(batch(2)[0])
+        ones.append(batch(1, "--force"))
+        loops.append(json.loads(_child(loop_cmd)[2])["loop_s"])
+        single.append(json.loads(_child(loop_cmd, env=DASK_WORKER_ENV)[2])["loop_s"])
+        apis.append(json.loads(_child([sys.executable, __file__, "--batch-api", *pixel])[2]))
+    (two_s, two_cpu), (one_s, one_cpu), rerun_s = min(twos), min(ones), min(reruns)
+    loop_s, single_s = min(loops), min(single)
+    api = min(apis, key=lambda r: r["batch_s"])
+    help_s = statistics.median(_timed([sys.executable, "-m", "o3dgrasp", "--help"])[0]
+                               for _ in range(3))
+    load_end = os.getloadavg()[0]
+    by_loop = (api["batch_s"] - api["empty_s"] - single_s) / n
+    by_work = (api["batch_s"] - api["empty_s"] - api["work_s"]) / n
+    note = (
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared with other jobs (load "
+        f"average {load:.1f} at the start, {load_end:.1f} at the end); the fastest of {runs} "
+        "runs of each (the shell loop: one). "
+        f"Catalogue: {n} parts (the {n - BATCH_VARIANTS} sample STL parts and {BATCH_VARIANTS} "
+        f"generated variants, which `tools/bench.py` writes to {BATCH_DIR}) x 2 grippers "
+        f"({', '.join(BATCH_GRIPPERS)}), {pixel_mm:g} mm pixels. The batch also draws each part's index "
+        "picture (about 0.3 s of matplotlib per part); the shell loop writes the JSON only. CPU: "
+        "user + system time of the processes and their workers."
+    )
+    rows = [
+        (f"shell loop of `o3dgrasp grasp` ({n} processes)", shell_s, shell_cpu, ""),
+        ("`o3dgrasp batch --workers 2`", two_s, two_cpu, "≥ 4x"),
+        ("`o3dgrasp batch --workers 1`", one_s, one_cpu,
+         f"2 workers ≥ 1.6x faster than 1: {one_s / two_s:.2f}x"),
+    ]
+    lines = [note, "", "| run | wall | per part | CPU | shell loop / this (wall) | required |",
+             "|---|---|---|---|---|---|"]
+    for name, wall, cpu, required in rows:
+        lines.append(f"| {name} | {wall:.1f} s | {wall / n:.2f} s | {cpu:.0f} s | "
+                     f"{shell_s / wall:.1f}x | {required} |")
+    lines.append(f"| re-run, nothing changed | {rerun_s:.2f} s | – | – | – | ≤ 2 s + start-up "
+                 f"(`o3dgrasp --help`: {help_s:.2f} s) |")
+    lines += ["", (
+        f"Engine overhead per part (required ≤ 50 ms): `run_catalogue` on one worker took "
+        f"{api['batch_s']:.1f} s for the {n} parts, of which {api['empty_s']:.1f} s start and "
+        f"stop the cluster and {api['work_s']:.1f} s are the parts' own work on the worker "
+        f"(reading, pipeline, drawing): {by_work * 1000:.0f} ms per part left for the engine "
+        f"(hashing, sending, scheduling, writing). Against the same work in a plain loop in one "
+        f"process with a worker's one-thread settings ({single_s:.1f} s, imports included): "
+        f"{by_loop * 1000:+.0f} ms per part; the loop with every core for Open3D and the "
+        f"libraries' threads took {loop_s:.1f} s."
+    )]
+    return "\n".join(lines)
+
+
+def make_pick_scene(gripper: str) -> Path:
+    """A bin of 10 random parts with 1,000 grasps each for *gripper* (made once, in /tmp)."""
+    folder = PICK_DIR / f"bin_10x1000_{gripper}"
+    if not (folder / "POSES.json").exists():
+        from o3dgrasp.settings import Settings
+        from o3dgrasp.testing import bins
+
+        parts = bins.random_layout(10, seed=1, names=PICK_PARTS)
+        scan = bins.scan_bin(parts, points_per_mm2=1.0, seed=1)
+        settings = Settings(pixel_size_mm=1.0, grid_mm=(4.0, 4.0), max_grasps=1000)
+        bins.write_scene(folder, parts, scan, settings=settings, grippers=(gripper,))
+    return folder
+
+
+def pick_worker(gripper: str, runs: int) -> dict:
+    """Load the scene, then time ``check_picks`` *runs* times (median, wall and CPU)."""
+    import resource
+
+    folder = make_pick_scene(gripper)
+    t0 = time.perf_counter()
+    from o3dgrasp._open3d import import_open3d
+    from o3dgrasp.bin import check_picks, load_scene
+
+    import_open3d()
+    imports_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    scene = load_scene(folder / "scan.npy", folder / "POSES.json", bin=PICK_BOX)
+    load_s = time.perf_counter() - t0
+
+    def cpu() -> float:
+        me = resource.getrusage(resource.RUSAGE_SELF)
+        return me.ru_utime + me.ru_stime
+
+    walls, cpus, stages = [], [], {}
+    for _ in range(runs):
+        t0, c0 = time.perf_counter(), cpu()
+        result = check_picks(scene)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(cpu() - c0)
+        for k, v in result.timings_s.items():
+            stages.setdefault(k, []).append(v)
+    return {
+        "instances": len(scene.instances),
+        "grasps": sum(i.count for i in scene.instances),
+        "points": len(scene.scan_mm),
+        "pixel_mm": result.pixel_mm,
+        "free": sum(len(p.free) for p in result.instances),
+        "imports_s": imports_s,
+        "load_s": load_s,
+        "check_s": statistics.median(walls),
+        "cpu_s": statistics.median(cpus),
+        "stages_s": {k: statistics.median(v) for k, v in stages.items()},
+    }
+
+
+def pick_section(runs: int) -> str:
+    rows = {}
+    for g in PICK_GRIPPERS:
+        make_pick_scene(g)  # generated outside the timed process
+        _, _, out = _child([sys.executable, __file__, "--pick-worker", g, "--runs", str(runs)])
+        rows[g] = json.loads(out)
+    first = next(iter(rows.values()))
+    stages = list(first["stages_s"])
+    lines = [
+        (
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores; median of {runs} runs of "
+            "`check_picks` in a process that had imported Open3D and loaded the scene (the "
+            "scan, POSES.json, the grasps JSONs, part and gripper files: `load`). Scene: 10 "
+            f"random sample parts dropped into a 450 x 330 x 150 mm bin, scanned at 1 point/mm² "
+            f"({first['points']:,} points, range image {first['pixel_mm']:.2g} mm), 1,000 grasps "
+            "per part (1 mm pixels, 4 mm grid); every grasp is checked. CPU: user + system."
+        ),
+        "",
+        "| gripper | instances x grasps | load | "
+        + " | ".join(stages)
+        + " | `check_picks` | CPU | free | required |",
+        "|---|---|---|" + "---|" * len(stages) + "---|---|---|---|",
+    ]
+    for g, r in rows.items():
+        cells = " | ".join(f"{r['stages_s'][k] * 1000:.0f} ms" for k in stages)
+        lines.append(
+            f"| {g} | {r['instances']} x {r['grasps'] // r['instances']:,} | "
+            f"{r['load_s']:.2f} s | {cells} | {r['check_s']:.2f} s | {r['cpu_s']:.2f} s | "
+            f"{r['free']:,} | ≤ 1 s |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -422,9 +724,43 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--step", action="store_true", help="only the STEP loading section")
     parser.add_argument("--panels", action="store_true", help="only the big-panel sweep")
+    parser.add_argument("--batch", action="store_true", help="only the catalogue section")
+    parser.add_argument(
+        "--batch-pixel", type=float, default=BATCH_PIXEL_MM, metavar="MM",
+        help=f"pixel size of the catalogue section (default {BATCH_PIXEL_MM:g})",
+    )
+    parser.add_argument(
+        "--batch-runs", type=int, default=2, metavar="N",
+        help="repeats of the catalogue section's batch runs, the fastest kept (default 2)",
+    )
+    parser.add_argument("--pick", action="store_true", help="only the bin-picking section")
+    parser.add_argument("--pick-worker", help=argparse.SUPPRESS)
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--step-worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--batch-loop", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--batch-api", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.batch_loop:
+        print(json.dumps(batch_loop_worker(args.batch_pixel)))
+        return 0
+    if args.pick_worker:
+        print(json.dumps(pick_worker(args.pick_worker, args.runs)))
+        return 0
+    if args.pick:
+        section = pick_section(args.runs)
+        print(section)
+        if args.write:
+            _write_block(section, PICK_BEGIN, PICK_END)
+        return 0
+    if args.batch_api:
+        print(json.dumps(batch_api_worker(args.batch_pixel)))
+        return 0
+    if args.batch:
+        section = batch_section(args.batch_pixel, runs=args.batch_runs)
+        print(section)
+        if args.write:
+            _write_block(section, BATCH_BEGIN, BATCH_END)
+        return 0
     if args.worker is not None:
         print(json.dumps(worker(args.worker, args.runs)))
         return 0

@@ -11,7 +11,10 @@ the page as a PNG; both processes are stopped at the end.  Needs ``chromium`` on
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -49,6 +52,7 @@ def screenshot(rrd: Path, png: Path, *, size=(1600, 1000), budget_ms: int = 3000
         [str(rerun if rerun.is_file() else "rerun"), "--web-viewer", "--bind", "127.0.0.1",
          "--web-viewer-port", str(web), "--port", str(grpc), str(rrd)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True,  # .venv/bin/rerun starts the real viewer as its child
     )
     try:
         _wait_for(web, 30.0)
@@ -66,7 +70,9 @@ def screenshot(rrd: Path, png: Path, *, size=(1600, 1000), budget_ms: int = 3000
 
             write_atomic(png, tmp.read_bytes(), inputs=[rrd])
     finally:
-        viewer.terminate()
+        # The whole group: terminating the wrapper alone left the viewer running.
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(viewer.pid, signal.SIGTERM)
         viewer.wait(timeout=10)
     print(f"wrote {png}")
 
@@ -77,8 +83,12 @@ def main() -> int:
     parser.add_argument("png", type=Path)
     parser.add_argument("--width", type=int, default=1600)
     parser.add_argument("--height", type=int, default=1000)
+    parser.add_argument(
+        "--budget-ms", type=int, default=30000,
+        help="virtual time the page gets to load and draw (raise it on a busy machine)",
+    )
     args = parser.parse_args()
-    screenshot(args.rrd, args.png, size=(args.width, args.height))
+    screenshot(args.rrd, args.png, size=(args.width, args.height), budget_ms=args.budget_ms)
     return 0
 
 

@@ -9,7 +9,7 @@ prints the figures of docs/plugins.md:
 * top-5 position / approach: over the scan's five best grasps of each gripper, the
   largest distance to a CAD grasp of the same gripper (one whose approach is within 3°)
   and the largest approach angle to it (required: 2 mm, 3°);
-* H_og / H_c RMS: top view, over the CAD's part pixels (required: 0.05);
+* H_og / H_c RMS: top view, over the CAD's part pixels where the gripper may grasp (required: 0.05);
 * holes: CAD holes whose inside is still empty in the scan's mask (required: all);
 * moved: the scan moved by a random rigid motion, grasps compared rank by rank with
   the first scan's grasps moved with it (position mm / approach deg).

@@ -14,11 +14,11 @@ import sys
 
 from .. import __version__
 from ..errors import O3dGraspError
-from . import evaluate, fit_weights, grasp, grid, sources
+from . import batch, evaluate, export, fit_weights, grasp, grid, pick, sources
 
 __all__ = ["build_parser", "main"]
 
-COMMANDS = (grasp, grid, evaluate, fit_weights, sources)
+COMMANDS = (grasp, batch, export, grid, evaluate, fit_weights, pick, sources)
 
 
 class _OneLine(logging.Formatter):

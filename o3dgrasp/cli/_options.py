@@ -25,8 +25,8 @@ __all__ = [
     "add_heatmap_options",
     "add_mass_option",
     "add_motion_options",
-    "grippers_with_motion",
     "add_projection_options",
+    "grippers_with_motion",
     "settings_from_args",
 ]
 
@@ -48,6 +48,7 @@ _FIELDS = {
     "mass": "mass_kg",
     "accel": "accel_m_s2",
     "min_safety": "min_safety",
+    "min_tolerance": "min_tolerance_mm",
 }
 
 
@@ -258,4 +259,11 @@ def add_grasp_options(p: argparse.ArgumentParser) -> None:
         metavar="F",
         help="grasps whose holding force / load or peel safety is below F do not hold and "
         f"are ranked last (default {d.min_safety:g}; needs the part's mass)",
+    )
+    p.add_argument(
+        "--min-tolerance",
+        type=float,
+        metavar="MM",
+        help="drop grasps whose pose tolerance (the TCP offset in any direction that keeps "
+        f"the pads' overlap and no collision) is below MM (default {d.min_tolerance_mm:g})",
     )

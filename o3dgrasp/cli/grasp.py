@@ -247,7 +247,8 @@ def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
     else:
         say(
             f"{'rank':>4}  {'score':>6}  {'view':<4}  {'position (' + u + ')':<30}  {'approach':<20}"
-            f"  {'angle':>5}  {'overlap':>7}  {'sealed':>6}  {'safety':>6}  {'peel':>6}  holds"
+            f"  {'angle':>5}  {'overlap':>7}  {'sealed':>6}  {'safety':>6}  {'peel':>6}"
+            f"  {'tol mm':>6}  holds"
         )
         for g in best["grasps"][:show]:
             pos = "(" + ", ".join(f"{x:8.3f}" for x in g["position"]) + ")"
@@ -257,7 +258,7 @@ def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
                 f"{g['rank']:4d}  {g['score']:6.3f}  {g['view']:<4}  {pos:<30}  {app:<20}"
                 f"  {g['angle_deg']:5.0f}  {g['overlap_gripper']:7.3f}  {pads:>6}"
                 f"  {_number(g['safety_factor']):>6}  {_number(g['peel_safety']):>6}"
-                f"  {_yes_no(g['holds'])}"
+                f"  {_number(g.get('tolerance_mm')):>6}  {_yes_no(g['holds'])}"
             )
         more = len(best["grasps"]) - show
         if more > 0:
@@ -267,7 +268,7 @@ def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
 
 
 def _number(value: float | None) -> str:
-    """A safety factor in the table: two decimals, "–" when unknown (no mass)."""
+    """A safety factor or tolerance in the table: two decimals, "–" when unknown."""
     return "–" if value is None else f"{value:.2f}"
 
 

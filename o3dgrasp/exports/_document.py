@@ -159,22 +159,34 @@ def _gripper(where: str, index: int, entry: object) -> GripperGrasps:
         for key in ("rank", "score", "matrix"):
             if key not in g:
                 raise InvalidInputError(f"{where}: {what}: a grasp has no `{key}`")
-    ranks = np.array([_checks.integer("rank", g["rank"], where=f"{where}: {what}")
-                      for g in grasps], dtype=np.int64)
-    scores = np.array([_checks.number(f"grasp {r} score", g["score"], where=f"{where}: {what}")
-                       for r, g in zip(ranks, grasps, strict=True)], dtype=np.float64)
+    ranks = np.array(
+        [_checks.integer("rank", g["rank"], where=f"{where}: {what}") for g in grasps],
+        dtype=np.int64,
+    )
+    scores = np.array(
+        [
+            _checks.number(f"grasp {r} score", g["score"], where=f"{where}: {what}")
+            for r, g in zip(ranks, grasps, strict=True)
+        ],
+        dtype=np.float64,
+    )
     holds = tuple(g.get("holds") for g in grasps)
     for r, h in zip(ranks, holds, strict=True):
         if h is not None and not isinstance(h, bool):
-            raise InvalidInputError(f"{where}: {what}: grasp {r}: `holds` must be true, false or null")
-    tcp = _poses(where, what, "matrix", grasps, ranks)
-    flange = _optional_poses(where, what, "object_from_flange", grasps, ranks)
-    pre = _optional_poses(where, what, "pre_grasp", grasps, ranks)
+            raise InvalidInputError(
+                f"{where}: {what}: grasp {r}: `holds` must be true, false or null"
+            )
+    tcp = _poses(where, what, "matrix", items=grasps, ranks=ranks)
+    flange = _optional_poses(where, what, "object_from_flange", grasps=grasps, ranks=ranks)
+    pre = _optional_poses(where, what, "pre_grasp", grasps=grasps, ranks=ranks)
     flange_from_tcp = None
     if "flange_from_tcp" in entry:
-        flange_from_tcp = _poses(where, what, "flange_from_tcp", [entry], np.array([1]))[0]
+        flange_from_tcp = _poses(
+            where, what, "flange_from_tcp", items=[entry], ranks=np.array([1])
+        )[0]
     distances = {
-        key: None if entry.get(key) is None
+        key: None
+        if entry.get(key) is None
         else _checks.number(key, entry[key], low=0.0, where=f"{where}: {what}")
         for key in ("approach_distance", "retreat_distance")
     }
@@ -202,17 +214,19 @@ def _sealed(pads: object) -> bool:
     return bool(on) and all(p.get("sealed") is not False for p in on)
 
 
-def _optional_poses(where, what, key, grasps, ranks) -> np.ndarray | None:
+def _optional_poses(where, what, key, *, grasps, ranks) -> np.ndarray | None:
     has = [key in g for g in grasps]
+    if not grasps:
+        return np.zeros((0, 4, 4))
     if not any(has):
         return None
     if not all(has):
         r = ranks[has.index(False)]
         raise InvalidInputError(f"{where}: {what}: grasp {r} has no `{key}` (the others do)")
-    return _poses(where, what, key, grasps, ranks)
+    return _poses(where, what, key, items=grasps, ranks=ranks)
 
 
-def _poses(where: str, what: str, key: str, items: list, ranks: np.ndarray) -> np.ndarray:
+def _poses(where: str, what: str, key: str, *, items: list, ranks: np.ndarray) -> np.ndarray:
     """The 4 x 4 rigid transforms items[i][key] as (N, 4, 4), checked all at once."""
     if not items:
         return np.zeros((0, 4, 4))
@@ -231,8 +245,9 @@ def _poses(where: str, what: str, key: str, items: list, ranks: np.ndarray) -> n
     r = poses[:, :3, :3]
     error = np.abs(np.swapaxes(r, 1, 2) @ r - np.eye(3)).max(axis=(1, 2))
     bottom = np.abs(poses[:, 3] - (0.0, 0.0, 0.0, 1.0)).max(axis=1)
-    bad = ~(np.isfinite(poses).all(axis=(1, 2)) & (error <= _ORTHONORMAL_TOLERANCE)
-            & (bottom <= 1e-9))
+    bad = ~(
+        np.isfinite(poses).all(axis=(1, 2)) & (error <= _ORTHONORMAL_TOLERANCE) & (bottom <= 1e-9)
+    )
     bad |= np.linalg.det(np.where(np.isfinite(r), r, 0.0)) <= 0
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

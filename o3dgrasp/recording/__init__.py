@@ -4,6 +4,7 @@ One module per job:
 
 - :mod:`.scene`: :func:`log_result` logs a finished result onto the ``step`` timeline
   (:data:`STEPS`), one step per pipeline stage;
+- :mod:`.pick`: :func:`log_picks` logs a bin check (``o3dgrasp pick``);
 - :mod:`.layout`: :func:`default_blueprint`, the layout a recording opens on;
 - :mod:`.streams`: :func:`open_recording` makes the stream the CLI's ``--rrd``, ``--spawn``
   and ``--connect`` ask for, :func:`check_viewer_url` checks a viewer's URL;
@@ -18,13 +19,14 @@ The names are loaded lazily, when first used.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from .._lazy import lazy_names
 from ._names import COLOURS, RAW_HEATMAPS, STEPS
 
 if TYPE_CHECKING:
     from .layout import default_blueprint
+    from .pick import log_picks
     from .readback import RecordedEntity, read_recording
     from .scene import log_result
     from .streams import APPLICATION_ID, DEFAULT_VIEWER_URL, check_viewer_url, open_recording
@@ -38,6 +40,7 @@ __all__ = [
     "RecordedEntity",
     "check_viewer_url",
     "default_blueprint",
+    "log_picks",
     "log_result",
     "open_recording",
     "read_recording",
@@ -45,6 +48,7 @@ __all__ = [
 
 _WHERE = {
     "log_result": "scene",
+    "log_picks": "pick",
     "default_blueprint": "layout",
     "APPLICATION_ID": "streams",
     "DEFAULT_VIEWER_URL": "streams",
@@ -54,14 +58,4 @@ _WHERE = {
     "read_recording": "readback",
 }
 
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_names(globals(), _WHERE, __all__)

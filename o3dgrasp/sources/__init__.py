@@ -324,8 +324,9 @@ def read_geometry(
     except O3dGraspError:
         raise
     except Exception as exc:  # a plugin bug: still one line, naming who failed
+        first = (str(exc).strip().splitlines() or [""])[0]
         raise SourceError(
-            f"{path}: the {name!r} source failed: {type(exc).__name__}: {exc}"
+            f"{path}: the {name!r} source failed: {type(exc).__name__}: {first}"
         ) from exc
     if not isinstance(geometry, Geometry):
         raise SourceError(

@@ -1,12 +1,14 @@
-"""PLY and PCD files read with NumPy: their headers, and the whole of a PLY file.
+"""PLY and PCD files read with NumPy: their headers and their data.
 
 A PLY's faces decide whether it is a mesh or a point cloud, so sources look at the
-header first (:func:`ply_elements`); a PCD's header says how much data must follow it
-(:func:`pcd_header`), which is checked before Open3D reads the file.  PLY data, mesh or
-cloud, is read here (:func:`read_ply`) rather than by Open3D: a fuzz test
-(tools/fuzz.py, docs/formats.md) crashed Open3D's PLY reader (RPly) with a segmentation
-fault on damaged files, and it read a cloud lacking its ``y`` property as points with
-``y = 0``.  Every failure here is a :class:`~o3dgrasp.errors.SourceError` naming the file.
+header first (:func:`ply_elements`).  The data of both formats is read here
+(:func:`read_ply`; :func:`read_pcd` lives in :mod:`o3dgrasp.sources._pcd`) rather than
+by Open3D: a fuzz test (tools/fuzz.py,
+docs/formats.md) crashed Open3D's PLY reader (RPly, on damaged meshes) and its PCD reader
+with a segmentation fault; Open3D also read a PLY cloud lacking its ``y`` property as
+points with ``y = 0`` and a truncated PCD as uninitialised memory.  Here every count in a
+header is checked against what the file holds before anything is allocated, and every
+failure is a :class:`~o3dgrasp.errors.SourceError` naming the file.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SourceError
+from ._pcd import PcdError, PcdField, PcdHeader, pcd_header, read_pcd
 
 __all__ = [
     "PcdError",
@@ -37,30 +40,6 @@ __all__ = [
 ]
 
 _MAX_HEADER_BYTES = 1 << 16
-
-
-def _header_lines(path: str | os.PathLike[str], end: bytes) -> tuple[list[str], int] | None:
-    """The header lines up to and including the line starting with *end*, and its length."""
-    try:
-        with open(path, "rb") as f:
-            head = f.read(_MAX_HEADER_BYTES)
-    except OSError:
-        return None
-    lines, offset = [], 0
-    while offset < len(head):
-        newline = head.find(b"\n", offset)
-        if newline < 0:
-            return None
-        raw = head[offset:newline]
-        offset = newline + 1
-        try:
-            line = raw.decode("ascii").strip()
-        except UnicodeDecodeError:
-            return None
-        lines.append(line)
-        if line.startswith(end.decode()):
-            return lines, offset
-    return None
 
 
 # ----------------------------------------------------------------------------------- PLY
@@ -136,14 +115,20 @@ class _TooFew(_PlyError):
 
 
 def _parse_ply_header(head: bytes) -> PlyHeader:
-    end = head.find(b"end_header")
     if not head.startswith(b"ply") or head[3:4] not in (b"\n", b"\r"):
         raise _PlyError("no PLY header: the file must start with a line 'ply'")
-    newline = head.find(b"\n", end) if end >= 0 else -1
-    if end < 0 or newline < 0:
+    raw_lines, start, end = [], 0, -1
+    while (newline := head.find(b"\n", start)) >= 0:
+        line = head[start:newline]
+        start = newline + 1
+        if line.strip() == b"end_header":
+            end = start  # the data starts after this line's newline
+            break
+        raw_lines.append(line)
+    if end < 0:
         raise _PlyError(f"no 'end_header' line in the first {len(head)} bytes")
     try:
-        lines = head[:end].decode("ascii").splitlines()[1:]
+        lines = [line.decode("ascii") for line in raw_lines[1:]]
     except UnicodeDecodeError:
         raise _PlyError("the header is not ASCII text") from None
     fmt = None
@@ -155,25 +140,35 @@ def _parse_ply_header(head: bytes) -> PlyHeader:
         where = f"header line {number}"
         if words[0] == "format":
             if len(words) != 3 or words[1] not in _PLY_FORMATS or fmt is not None:
-                raise _PlyError(f"{where}: expected 'format ascii|binary_little_endian|"
-                                f"binary_big_endian 1.0', got {line.strip()[:60]!r}")
+                raise _PlyError(
+                    f"{where}: expected 'format ascii|binary_little_endian|"
+                    f"binary_big_endian 1.0', got {line.strip()[:60]!r}"
+                )
             fmt = words[1]
         elif words[0] == "element":
             if len(words) != 3 or not words[2].isdigit():
-                raise _PlyError(f"{where}: expected 'element NAME COUNT', got "
-                                f"{line.strip()[:60]!r}")
+                raise _PlyError(
+                    f"{where}: expected 'element NAME COUNT', got {line.strip()[:60]!r}"
+                )
             elements.append((words[1], int(words[2]), []))
         elif words[0] == "property":
             if not elements:
                 raise _PlyError(f"{where}: a property before any element")
             if len(words) == 3 and words[1] in _PLY_TYPES:
                 prop = PlyProperty(words[2], _PLY_TYPES[words[1]])
-            elif (len(words) == 5 and words[1] == "list" and words[2] in _PLY_TYPES
-                  and words[3] in _PLY_TYPES and not _PLY_TYPES[words[2]].startswith("f")):
+            elif (
+                len(words) == 5
+                and words[1] == "list"
+                and words[2] in _PLY_TYPES
+                and words[3] in _PLY_TYPES
+                and not _PLY_TYPES[words[2]].startswith("f")
+            ):
                 prop = PlyProperty(words[4], _PLY_TYPES[words[3]], _PLY_TYPES[words[2]])
             else:
-                raise _PlyError(f"{where}: expected 'property TYPE NAME' or 'property list "
-                                f"COUNT_TYPE TYPE NAME', got {line.strip()[:60]!r}")
+                raise _PlyError(
+                    f"{where}: expected 'property TYPE NAME' or 'property list "
+                    f"COUNT_TYPE TYPE NAME', got {line.strip()[:60]!r}"
+                )
             elements[-1][2].append(prop)
         else:
             raise _PlyError(f"{where}: unexpected {line.strip()[:60]!r}")
@@ -182,7 +177,7 @@ def _parse_ply_header(head: bytes) -> PlyHeader:
     return PlyHeader(
         fmt,
         tuple(PlyElement(name, count, tuple(props)) for name, count, props in elements),
-        newline + 1,
+        end,
     )
 
 
@@ -230,7 +225,7 @@ def read_ply(
         raise SourceError(f"{p}: cannot read ({exc.strerror})") from None
     try:
         header = _parse_ply_header(data[:_MAX_HEADER_BYTES])
-        body = memoryview(data)[header.header_bytes:]
+        body = memoryview(data)[header.header_bytes :]
         if header.format == "ascii":
             elements = _ascii_elements(header, body)
         else:
@@ -244,19 +239,18 @@ def _binary_elements(header: PlyHeader, body: memoryview, endian: str) -> dict:
     out: dict[str, dict] = {}
     offset = 0
     for element in header.elements:
-        values, offset = _binary_element(element, body, offset, endian)
+        values, offset = _binary_element(element, body, offset=offset, endian=endian)
         out[element.name] = values
     return out
 
 
 def _too_few(element: PlyElement, have: int) -> _PlyError:
     return _TooFew(
-        f"the header promises {element.count} {element.name} records, the file holds "
-        f"only {have}"
+        f"the header promises {element.count} {element.name} records, the file holds only {have}"
     )
 
 
-def _binary_element(element: PlyElement, body: memoryview, offset: int, endian: str):
+def _binary_element(element: PlyElement, body: memoryview, *, offset: int, endian: str):
     n, props = element.count, element.properties
     left = len(body) - offset
     if not any(p.count_type for p in props):
@@ -300,16 +294,21 @@ def _binary_element(element: PlyElement, body: memoryview, offset: int, endian: 
                 else:
                     values[p.name] = records[f"f{i}"]
             return values, offset + n * dtype.itemsize
-    return _binary_walk(element, body, offset, endian)
+    return _binary_walk(element, body, offset=offset, endian=endian)
 
 
-def _binary_walk(element: PlyElement, body: memoryview, offset: int, endian: str):
+def _binary_walk(element: PlyElement, body: memoryview, *, offset: int, endian: str):
     """Records one by one (lists of differing lengths); stops where the data runs out."""
     props = element.properties
     columns: list[list] = [[] for _ in props]
     counts: list[list[int]] = [[] for _ in props]
-    formats = [(struct.Struct(endian + _struct_code(p.count_type)) if p.count_type else None,
-                _struct_code(p.type)) for p in props]
+    formats = [
+        (
+            struct.Struct(endian + _struct_code(p.count_type)) if p.count_type else None,
+            _struct_code(p.type),
+        )
+        for p in props
+    ]
     pos = offset
     for record in range(element.count):
         for i, (count_format, code) in enumerate(formats):
@@ -318,8 +317,10 @@ def _binary_walk(element: PlyElement, body: memoryview, offset: int, endian: str
                     (count,) = count_format.unpack_from(body, pos)
                     pos += count_format.size
                     if count < 0:
-                        raise _PlyError(f"{element.name} {record}: the list "
-                                        f"{props[i].name!r} has {count} entries")
+                        raise _PlyError(
+                            f"{element.name} {record}: the list "
+                            f"{props[i].name!r} has {count} entries"
+                        )
                     item = struct.Struct(f"{endian}{count}{code}")
                     if pos + item.size > len(body):
                         raise _too_few(element, record)
@@ -339,8 +340,9 @@ def _binary_walk(element: PlyElement, body: memoryview, offset: int, endian: str
 
 
 def _struct_code(numpy_code: str) -> str:
-    return {"i1": "b", "u1": "B", "i2": "h", "u2": "H", "i4": "i", "u4": "I",
-            "f4": "f", "f8": "d"}[numpy_code]
+    return {"i1": "b", "u1": "B", "i2": "h", "u2": "H", "i4": "i", "u4": "I", "f4": "f", "f8": "d"}[
+        numpy_code
+    ]
 
 
 def _empty(props: tuple[PlyProperty, ...]) -> dict:
@@ -361,8 +363,9 @@ def _ascii_elements(header: PlyHeader, body: memoryview) -> dict:
         except _TooFew:
             if bad is None:
                 raise
-            raise _PlyError(f"in the {element.name} records: {bad[:40]!r} is not a number"
-                            ) from None
+            raise _PlyError(
+                f"in the {element.name} records: {bad[:40]!r} is not a number"
+            ) from None
     return out
 
 
@@ -387,7 +390,7 @@ def _ascii_element(element: PlyElement, numbers: np.ndarray, pos: int):
     if not any(p.count_type for p in props):
         if n * k > left:
             raise _too_few(element, left // max(k, 1))
-        block = numbers[pos:pos + n * k].reshape(n, k)
+        block = numbers[pos : pos + n * k].reshape(n, k)
         return {p.name: block[:, i] for i, p in enumerate(props)}, pos + n * k
     if n == 0:
         return _empty(props), pos
@@ -397,7 +400,7 @@ def _ascii_element(element: PlyElement, numbers: np.ndarray, pos: int):
         if p.count_type:
             if at >= len(numbers):
                 raise _too_few(element, 0)
-            count = _count(numbers[at], element, 0, p)
+            count = _count(numbers[at], element, record=0, prop=p)
             layout.append((width, count))
             width += 1 + count
             at += 1 + count
@@ -406,15 +409,16 @@ def _ascii_element(element: PlyElement, numbers: np.ndarray, pos: int):
             width += 1
             at += 1
     if n * width <= left:
-        block = numbers[pos:pos + n * width].reshape(n, width)
+        block = numbers[pos : pos + n * width].reshape(n, width)
         if all(c is None or (block[:, w] == c).all() for w, c in layout):
             values = {}
             for p, (w, c) in zip(props, layout, strict=True):
                 if c is None:
                     values[p.name] = block[:, w]
                 else:
-                    values[p.name] = PlyList(np.full(n, c, np.int64),
-                                             block[:, w + 1:w + 1 + c].reshape(-1))
+                    values[p.name] = PlyList(
+                        np.full(n, c, np.int64), block[:, w + 1 : w + 1 + c].reshape(-1)
+                    )
             return values, pos + n * width
     return _ascii_walk(element, numbers, pos)
 
@@ -429,7 +433,7 @@ def _ascii_walk(element: PlyElement, numbers: np.ndarray, pos: int):
             if pos >= total:
                 raise _too_few(element, record)
             if p.count_type:
-                count = _count(numbers[pos], element, record, p)
+                count = _count(numbers[pos], element, record=record, prop=p)
                 if pos + 1 + count > total:
                     raise _too_few(element, record)
                 starts[i].append(pos + 1)
@@ -450,247 +454,7 @@ def _ascii_walk(element: PlyElement, numbers: np.ndarray, pos: int):
     return values, pos
 
 
-def _count(value: float, element: PlyElement, record: int, prop: PlyProperty) -> int:
+def _count(value: float, element: PlyElement, *, record: int, prop: PlyProperty) -> int:
     if not (np.isfinite(value) and value >= 0 and value == int(value) and value < 1 << 31):
-        raise _PlyError(
-            f"{element.name} {record}: the list {prop.name!r} has {value:g} entries"
-        )
+        raise _PlyError(f"{element.name} {record}: the list {prop.name!r} has {value:g} entries")
     return int(value)
-
-
-# ----------------------------------------------------------------------------------- PCD
-
-_PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
-              ("I", 8): "i8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
-_PCD_DATA = ("ascii", "binary", "binary_compressed")
-#: More values per point than this is no point cloud (and would only exhaust memory).
-_PCD_MAX_VALUES = 4096
-
-
-@dataclass(frozen=True, slots=True)
-class PcdField:
-    name: str
-    type: str  # NumPy type code, little-endian as PCD files are
-    count: int
-
-
-@dataclass(frozen=True, slots=True)
-class PcdHeader:
-    """A parsed PCD header; ``header_bytes`` is where the data starts."""
-
-    points: int
-    data: str  # "ascii", "binary" or "binary_compressed"
-    fields: tuple[PcdField, ...]
-    header_bytes: int
-
-    @property
-    def point_bytes(self) -> int:
-        return sum(np.dtype(f.type).itemsize * f.count for f in self.fields)
-
-
-class PcdError(SourceError):
-    """A PCD file that cannot be read; ``reason`` says why without naming the file.
-
-    ``truncated`` is True when the file ends before the points its header promises.
-    """
-
-    def __init__(self, path: Path, reason: str, *, truncated: bool = False) -> None:
-        super().__init__(f"{path}: cannot read the PCD file ({reason})")
-        self.path = path
-        self.reason = reason
-        self.truncated = truncated
-
-
-class _PcdError(Exception):
-    def __init__(self, reason: str, *, truncated: bool = False) -> None:
-        super().__init__(reason)
-        self.truncated = truncated
-
-
-def _parse_pcd_header(lines: list[str], header_bytes: int) -> PcdHeader:
-    values: dict[str, list[str]] = {}
-    for line in lines:
-        if line and not line.startswith("#"):
-            key, *rest = line.split()
-            values[key.upper()] = rest
-    try:
-        names = values["FIELDS"]
-        sizes = [int(s) for s in values["SIZE"]]
-        types = [t.upper() for t in values["TYPE"]]
-        counts = [int(c) for c in values.get("COUNT", ["1"] * len(names))]
-        data = values["DATA"][0].lower()
-        if "POINTS" in values:
-            points = int(values["POINTS"][0])
-        else:
-            points = int(values["WIDTH"][0]) * int(values.get("HEIGHT", ["1"])[0])
-    except (KeyError, IndexError, ValueError):
-        raise _PcdError("the header lacks FIELDS, SIZE, TYPE, POINTS or DATA, or has a word "
-                        "where a number belongs") from None
-    if not names or not len(names) == len(sizes) == len(types) == len(counts):
-        raise _PcdError(f"the header lists {len(names)} FIELDS, {len(sizes)} SIZE, "
-                        f"{len(types)} TYPE and {len(counts)} COUNT entries")
-    if data not in _PCD_DATA:
-        raise _PcdError(f"unknown DATA {data[:20]!r} (expected ascii, binary or binary_compressed)")
-    if points < 0 or any(c < 1 for c in counts) or sum(counts) > _PCD_MAX_VALUES:
-        raise _PcdError(f"impossible POINTS {points} or COUNT {' '.join(map(str, counts))[:40]}")
-    fields = []
-    for name, size, kind, count in zip(names, sizes, types, counts, strict=True):
-        if (kind, size) not in _PCD_TYPES:
-            raise _PcdError(f"the field {name!r} has TYPE {kind[:4]!r} and SIZE {size}")
-        fields.append(PcdField(name, "<" + _PCD_TYPES[kind, size], count))
-    return PcdHeader(points, data, tuple(fields), header_bytes)
-
-
-def pcd_header(path: str | os.PathLike[str]) -> PcdHeader | None:
-    """The PCD header of *path*, or None if it does not parse."""
-    parsed = _header_lines(path, b"DATA")
-    if parsed is None:
-        return None
-    try:
-        return _parse_pcd_header(*parsed)
-    except _PcdError:
-        return None
-
-
-def read_pcd(path: str | os.PathLike[str]) -> tuple[PcdHeader, dict[str, np.ndarray]]:
-    """Read a PCD file (ASCII, binary or binary_compressed).
-
-    Returns
-    -------
-    header : PcdHeader
-    fields : dict
-        ``{name: (N, count) float64}`` for every field.
-
-    Raises
-    ------
-    PcdError
-        No PCD header (``reason`` starts "no PCD header"), a malformed header, fewer
-        points than the header promises (``truncated``), a word that is not a number, or
-        compressed data that does not decompress.
-    SourceError
-        The file cannot be opened.
-    """
-    p = Path(path)
-    parsed = _header_lines(p, b"DATA")
-    if parsed is None:
-        raise PcdError(p, "no PCD header: no DATA line in the first "
-                          f"{_MAX_HEADER_BYTES} bytes")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise SourceError(f"{p}: cannot read ({exc.strerror})") from None
-    try:
-        header = _parse_pcd_header(*parsed)
-        body = memoryview(data)[header.header_bytes:]
-        if header.data == "ascii":
-            columns = _pcd_ascii(header, bytes(body))
-        elif header.data == "binary":
-            columns = _pcd_binary(header, body)
-        else:
-            columns = _pcd_compressed(header, body)
-    except _PcdError as exc:
-        raise PcdError(p, str(exc), truncated=exc.truncated) from None
-    return header, columns
-
-
-def _pcd_short(header: PcdHeader, have: int) -> _PcdError:
-    return _PcdError(f"the header promises {header.points} points, the file holds {have}",
-                     truncated=True)
-
-
-def _pcd_ascii(header: PcdHeader, body: bytes) -> dict[str, np.ndarray]:
-    width = sum(f.count for f in header.fields)
-    rows = []
-    for line in body.splitlines():
-        words = line.split()
-        if not words:
-            continue
-        if len(rows) == header.points:
-            break
-        if len(words) != width:
-            raise _PcdError(f"point {len(rows) + 1}: expected {width} numbers, got "
-                            f"{b' '.join(words)[:40].decode('ascii', 'replace')!r}")
-        rows.append(words)
-    if len(rows) < header.points:
-        raise _pcd_short(header, len(rows))
-    try:
-        table = np.array(rows, dtype=np.float64).reshape(len(rows), width)
-    except ValueError:
-        raise _PcdError("the points hold a word that is not a number") from None
-    out, at = {}, 0
-    for f in header.fields:
-        out[f.name] = table[:, at:at + f.count]
-        at += f.count
-    return out
-
-
-def _pcd_binary(header: PcdHeader, body: memoryview) -> dict[str, np.ndarray]:
-    dtype = np.dtype([(f"f{i}", f.type, (f.count,)) for i, f in enumerate(header.fields)])
-    if header.points * dtype.itemsize > len(body):
-        raise _pcd_short(header, len(body) // dtype.itemsize)
-    records = np.frombuffer(body, dtype, count=header.points)
-    return {f.name: records[f"f{i}"].reshape(header.points, f.count).astype(np.float64)
-            for i, f in enumerate(header.fields)}
-
-
-def _pcd_compressed(header: PcdHeader, body: memoryview) -> dict[str, np.ndarray]:
-    """Two uint32 sizes, then LZF data holding each field for all points in turn."""
-    if len(body) < 8:
-        raise _pcd_short(header, 0)
-    packed_size, size = struct.unpack_from("<II", body)
-    if size != header.points * header.point_bytes:
-        raise _PcdError(f"the compressed data unpacks to {size} bytes, {header.points} points "
-                        f"take {header.points * header.point_bytes}")
-    if 8 + packed_size > len(body):
-        raise _PcdError(f"the compressed data is cut short ({len(body) - 8} of {packed_size} "
-                        "bytes)", truncated=True)
-    raw = lzf_decompress(bytes(body[8:8 + packed_size]), size)
-    out, at = {}, 0
-    for f in header.fields:
-        n = header.points * f.count
-        values = np.frombuffer(raw, f.type, count=n, offset=at)
-        out[f.name] = values.reshape(header.points, f.count).astype(np.float64)
-        at += n * np.dtype(f.type).itemsize
-    return out
-
-
-def lzf_decompress(data: bytes, size: int) -> bytes:
-    """Decompress LZF data (liblzf's format, as PCD's binary_compressed uses) to *size* bytes.
-
-    Raises ``_PcdError`` when the data is corrupt or does not unpack to exactly *size*.
-    """
-    out = bytearray()
-    i, n = 0, len(data)
-    while i < n:
-        ctrl = data[i]
-        i += 1
-        if ctrl < 32:  # a run of ctrl + 1 literal bytes
-            length = ctrl + 1
-            if i + length > n or len(out) + length > size:
-                raise _PcdError("the compressed data is corrupt (a literal run overflows)")
-            out += data[i:i + length]
-            i += length
-            continue
-        length = ctrl >> 5  # a back reference
-        if length == 7:
-            if i >= n:
-                raise _PcdError("the compressed data is corrupt (cut inside a reference)")
-            length += data[i]
-            i += 1
-        length += 2
-        if i >= n:
-            raise _PcdError("the compressed data is corrupt (cut inside a reference)")
-        start = len(out) - ((ctrl & 0x1F) << 8) - data[i] - 1
-        i += 1
-        if start < 0 or len(out) + length > size:
-            raise _PcdError("the compressed data is corrupt (a reference points outside)")
-        if start + length <= len(out):
-            out += out[start:start + length]
-        else:  # overlapping: a repeating pattern
-            period = len(out) - start
-            pattern = bytes(out[start:])
-            out += (pattern * (length // period + 1))[:length]
-    if len(out) != size:
-        raise _PcdError(f"the compressed data unpacks to {len(out)} of {size} bytes",
-                        truncated=True)
-    return bytes(out)

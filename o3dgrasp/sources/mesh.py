@@ -149,7 +149,7 @@ def _text(p: Path) -> str:
     return p.read_bytes().decode("latin-1")
 
 
-def _numbers(p: Path, rows: list[list[str]], lines: list[int], what: str) -> np.ndarray:
+def _numbers(p: Path, rows: list[list[str]], *, lines: list[int], what: str) -> np.ndarray:
     """(len(rows), 3) float32 from the three words of each row, or a one-line error."""
     try:
         values = np.array(rows, dtype=np.float64).reshape(-1, 3)
@@ -162,8 +162,9 @@ def _numbers(p: Path, rows: list[list[str]], lines: list[int], what: str) -> np.
             [float(w) for w in row]
         except ValueError:
             words = " ".join(row)[:60]
-            raise SourceError(f"{p}: line {number}: expected three numbers for {what}, "
-                              f"got {words!r}") from None
+            raise SourceError(
+                f"{p}: line {number}: expected three numbers for {what}, got {words!r}"
+            ) from None
     raise SourceError(f"{p}: cannot parse the {what}")  # pragma: no cover - numpy refused
 
 
@@ -181,27 +182,30 @@ def _read_obj(p: Path) -> tuple[np.ndarray, np.ndarray]:
             continue
         if words[0] == "v":
             if len(words) < 4:
-                raise SourceError(f"{p}: line {number}: expected 'v X Y Z', got "
-                                  f"{line.strip()[:60]!r}")
+                raise SourceError(
+                    f"{p}: line {number}: expected 'v X Y Z', got {line.strip()[:60]!r}"
+                )
             rows.append(words[1:4])
             row_lines.append(number)
         elif words[0] == "f":
             for word in words[1:]:
-                corners.append(_obj_index(p, word, number, len(rows)))
+                corners.append(_obj_index(p, word, number=number, defined=len(rows)))
             counts.append(len(words) - 1)
-    vertices = _numbers(p, rows, row_lines, "a vertex")
+    vertices = _numbers(p, rows, lines=row_lines, what="a vertex")
     return vertices, fan_triangles(np.array(counts, np.int64), np.array(corners, np.int64))
 
 
-def _obj_index(p: Path, word: str, number: int, defined: int) -> int:
+def _obj_index(p: Path, word: str, *, number: int, defined: int) -> int:
     head = word.split("/", 1)[0]
     try:
         index = int(head)
     except ValueError:
         raise SourceError(f"{p}: line {number}: {word[:30]!r} is not a vertex number") from None
     if index == 0 or abs(index) > 1 << 62:
-        raise SourceError(f"{p}: line {number}: vertex number {head[:30]} is out of range "
-                          "(they count from 1, or back from -1)")
+        raise SourceError(
+            f"{p}: line {number}: vertex number {head[:30]} is out of range "
+            "(they count from 1, or back from -1)"
+        )
     return index - 1 if index > 0 else defined + index
 
 
@@ -212,8 +216,9 @@ def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray]:
         raise SourceError(f"{p}: cannot read the PLY file (it has no vertex element)")
     missing = [axis for axis in "xyz" if vertex.property(axis) is None]
     if missing:
-        raise SourceError(f"{p}: cannot read the PLY file (the vertices have no "
-                          f"{', '.join(missing)} property)")
+        raise SourceError(
+            f"{p}: cannot read the PLY file (the vertices have no {', '.join(missing)} property)"
+        )
     values = elements["vertex"]
     vertices = np.stack([values[a] for a in "xyz"], axis=1).astype(np.float64)
     face = header.element("face")
@@ -235,8 +240,9 @@ def _read_off(p: Path) -> tuple[np.ndarray, np.ndarray]:
     lines = [raw[n - 1] for n in numbers]
     first = lines[0].split() if lines else []
     if not first or not first[0].endswith("OFF") or first[0].lstrip("STCN") != "OFF":
-        raise SourceError(f"{p}: not an OFF file (it must start with 'OFF', got "
-                          f"{' '.join(first)[:40]!r})")
+        raise SourceError(
+            f"{p}: not an OFF file (it must start with 'OFF', got {' '.join(first)[:40]!r})"
+        )
     sizes = first[1:] or (lines[1].split() if len(lines) > 1 else [])
     skip = 1 if first[1:] else 2
     try:
@@ -244,8 +250,10 @@ def _read_off(p: Path) -> tuple[np.ndarray, np.ndarray]:
         if n_vertices < 0 or n_faces < 0:
             raise ValueError
     except (IndexError, ValueError):
-        raise SourceError(f"{p}: expected the counts 'VERTICES FACES EDGES' after 'OFF', got "
-                          f"{' '.join(sizes)[:40]!r}") from None
+        raise SourceError(
+            f"{p}: expected the counts 'VERTICES FACES EDGES' after 'OFF', got "
+            f"{' '.join(sizes)[:40]!r}"
+        ) from None
     if n_vertices + n_faces > len(lines) - skip:
         raise SourceError(
             f"{p}: the OFF header promises {n_vertices} vertices and {n_faces} faces, the file "
@@ -253,7 +261,7 @@ def _read_off(p: Path) -> tuple[np.ndarray, np.ndarray]:
         )
     at = skip + n_vertices
     vertices = _off_vertices(p, lines[skip:at], numbers[skip:at])
-    counts, corners = _off_faces(p, lines[at:at + n_faces], numbers[at:at + n_faces])
+    counts, corners = _off_faces(p, lines[at : at + n_faces], numbers[at : at + n_faces])
     return vertices, fan_triangles(counts, corners)
 
 
@@ -265,17 +273,23 @@ def _off_vertices(p: Path, lines: list[str], numbers: list[int]) -> np.ndarray:
             table = np.array(" ".join(lines).split(), dtype=np.float64)
         except ValueError:
             table = None
-        if (width >= 3 and table is not None and table.size == width * len(lines)
-                and all(len(line.split()) == width for line in lines)):
+        if (
+            width >= 3
+            and table is not None
+            and table.size == width * len(lines)
+            and all(len(line.split()) == width for line in lines)
+        ):
             return table.reshape(len(lines), width)[:, :3].astype(np.float32)
     rows = []
     for number, line in zip(numbers, lines, strict=True):
         words = line.split()
         if len(words) < 3:
-            raise SourceError(f"{p}: line {number}: expected three numbers for a vertex, got "
-                              f"{line.strip()[:60]!r}")
+            raise SourceError(
+                f"{p}: line {number}: expected three numbers for a vertex, got "
+                f"{line.strip()[:60]!r}"
+            )
         rows.append(words[:3])
-    return _numbers(p, rows, numbers, "a vertex")
+    return _numbers(p, rows, lines=numbers, what="a vertex")
 
 
 def _off_faces(p: Path, lines: list[str], numbers: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -296,12 +310,13 @@ def _off_faces(p: Path, lines: list[str], numbers: list[int]) -> tuple[np.ndarra
         words = line.split()
         try:
             count = int(words[0])
-            indices = [int(w) for w in words[1:1 + count]]
+            indices = [int(w) for w in words[1 : 1 + count]]
         except ValueError:
             indices, count = [], -1
         if count < 0 or len(indices) != count or any(abs(i) > 1 << 62 for i in indices):
-            raise SourceError(f"{p}: line {number}: expected a face 'N I1 ... IN', got "
-                              f"{line.strip()[:60]!r}")
+            raise SourceError(
+                f"{p}: line {number}: expected a face 'N I1 ... IN', got {line.strip()[:60]!r}"
+            )
         counts.append(count)
         corners.extend(indices)
     return np.array(counts, np.int64), np.array(corners, np.int64)
@@ -321,6 +336,8 @@ def _read_gltf(p: Path) -> tuple[np.ndarray, np.ndarray]:
             meshes = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh)]
     except Exception as exc:  # noqa: BLE001 - a damaged file raises anything in trimesh
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:120]
+        if isinstance(exc, KeyError):  # trimesh looked up a glTF key the file lacks
+            reason = f"no {reason} where the glTF layout needs one"
         raise SourceError(f"{p}: cannot read the {kind.upper()} file ({reason})") from None
     if not meshes:
         raise SourceError(f"{p}: the {kind.upper()} file holds no triangle mesh")

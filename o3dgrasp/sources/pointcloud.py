@@ -14,9 +14,9 @@ why this design was chosen over surface reconstruction.
 Every format is parsed with NumPy, none by Open3D: the text formats (XYZ, PTS) because
 Open3D's text readers skip bad lines silently and can return stale points (``.pts``
 without its count line), see API-FACTS §3; PLY and PCD
-(:mod:`o3dgrasp.sources.headers`) because a fuzz test crashed Open3D's readers of both
-with a segmentation fault (tools/fuzz.py, docs/formats.md), and Open3D read a truncated
-PCD as uninitialised memory.
+(:mod:`o3dgrasp.sources.headers`) because a fuzz test crashed Open3D's PCD reader, and its
+PLY reader on damaged meshes, with a segmentation fault (tools/fuzz.py, docs/formats.md),
+and Open3D read a truncated PCD as uninitialised memory.
 """
 
 from __future__ import annotations
@@ -47,6 +47,8 @@ _TEXT_COLUMNS = {".xyz": 3, ".xyzn": 6, ".xyzrgb": 6, ".pts": 3}
 #: Fewer points than this cannot give outlier statistics or normals.
 MIN_POINTS = 20
 #: A point spacing coarser than this many pixels cannot resolve the part at that pixel size.
+#: A scan wider than this many pixels is refused (points far out, or the wrong units).
+MAX_SPAN_PIXELS = 100_000
 MAX_SPACING_PIXELS = 2.0
 # A point the outlier filter took is put back when two of its this many nearest kept
 # points are within _RESTORE_NOISE typical neighbour height differences of it.
@@ -180,8 +182,9 @@ def _read_pcd(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
         header, fields = read_pcd(p)
     except PcdError as exc:
         if exc.reason.startswith("no PCD header"):
-            raise SourceError(f"{p}: cannot read a point cloud from this file (no PCD header)"
-                              ) from None
+            raise SourceError(
+                f"{p}: cannot read a point cloud from this file (no PCD header)"
+            ) from None
         if exc.truncated:
             raise SourceError(f"{p}: truncated PCD file: {exc.reason}") from None
         raise SourceError(
@@ -249,9 +252,7 @@ def _read_text(p: Path, suffix: str) -> tuple[np.ndarray, np.ndarray | None]:
     return data[:, :3], normals
 
 
-def _bad_text_line(
-    p: Path, lines: list[str], *, first: int, columns: int, delimiter
-) -> str:
+def _bad_text_line(p: Path, lines: list[str], *, first: int, columns: int, delimiter) -> str:
     for number in range(first, len(lines)):
         line = lines[number].split("#", 1)[0]
         if not line.strip():
@@ -399,6 +400,13 @@ def points_to_geometry(
             f"{len(all_mm) - len(pts_mm)} outliers: "
             f"too few for a surface (at least {MIN_POINTS} needed)"
         )
+    span = float(np.ptp(pts_mm, axis=0).max())
+    if span > MAX_SPAN_PIXELS * px or span <= 0:
+        raise InvalidInputError(
+            f"{path}: the points span {span:.3g} mm, "
+            + ("nothing" if span <= 0 else f"over {MAX_SPAN_PIXELS:,} pixels of {px:g} mm")
+            + ": check --units (and the file)"
+        )
     spacing = point_spacing_mm(pts_mm)
     if spacing > MAX_SPACING_PIXELS * px:
         suggest = math.ceil(spacing * 10.0) / 10.0
@@ -421,7 +429,12 @@ def points_to_geometry(
         height_axis = -height_axis
     pts_mm = all_mm[_restore_surface_points(all_mm, kept, height_axis)]
     outliers = len(all_mm) - len(pts_mm)
-    field = heightfield_mesh(pts_mm, height_axis, cell_mm=px, spacing_mm=spacing)
+    try:
+        field = heightfield_mesh(pts_mm, height_axis, cell_mm=px, spacing_mm=spacing)
+    except RuntimeError as exc:  # scipy's QhullError: points without an area (on a line)
+        raise InvalidInputError(
+            f"{path}: the scan's points span no surface ({type(exc).__name__})"
+        ) from None
     if field.cells < MIN_CELLS:
         raise InvalidInputError(
             f"{path}: the scan covers only {field.cells} pixels of {px:g} mm: too few points "

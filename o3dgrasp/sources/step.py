@@ -166,7 +166,7 @@ _CONVERSION = re.compile(
 )
 
 
-def _length_unit(ref: int, units: dict, measures: dict, depth: int = 0) -> DeclaredUnit | None:
+def _length_unit(ref: int, units: dict, measures: dict, *, depth: int = 0) -> DeclaredUnit | None:
     """The length unit entity ``#ref`` (*units*: id -> text of every length unit entity,
     *measures*: id -> (value, unit id) of every length measure), or None."""
     body = units.get(ref)
@@ -182,7 +182,7 @@ def _length_unit(ref: int, units: dict, measures: dict, depth: int = 0) -> Decla
         return DeclaredUnit(name, factor, f"SI_UNIT({prefix},.METRE.)")
     label = conversion.group(1).decode("latin-1")
     value, base_ref = measures.get(int(conversion.group(2)), (None, None))
-    base = _length_unit(base_ref, units, measures, depth + 1) if value is not None else None
+    base = _length_unit(base_ref, units, measures, depth=depth + 1) if value is not None else None
     if base is None:
         return None
     name = _CONVERSION_NAMES.get(label.upper(), label.lower() or "?")

@@ -9,7 +9,9 @@ Not part of the pipeline: the tests, ``tools/make_samples.py`` and
 * :mod:`~o3dgrasp.testing.shapes`: both in one namespace, for tests
   (``from o3dgrasp.testing import shapes``);
 * :mod:`~o3dgrasp.testing.scans`: synthetic one-sided scans of a mesh, and how a scan's
-  grasps agree with the CAD part's.
+  grasps agree with the CAD part's;
+* :mod:`~o3dgrasp.testing.bins`: synthetic filled bins (sample parts dropped into a box,
+  scanned from above) for ``o3dgrasp pick``.
 
 Extruding a polygon (every part with a hole or a bent profile) triangulates its caps with
 mapbox-earcut, which only the ``testing`` extra installs

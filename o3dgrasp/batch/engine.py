@@ -1,0 +1,289 @@
+"""Running calls on Dask distributed: a cluster of worker processes on this machine, or an
+existing cluster (``dask scheduler`` / ``dask worker``, dask-jobqueue on SLURM).
+
+The engine knows nothing of parts: it runs :class:`Call` items as Dask tasks, a bounded
+number at a time (so a catalogue of thousands of files is never all in memory at once),
+and yields each as it completes, with its value or a one-line error.  A worker that dies
+while running a call (a crash, the memory limit) has the call retried on another worker,
+up to ``ClusterOptions.retries`` times, before the call fails.
+
+distributed is imported when the engine starts, so that a run with nothing to compute
+(every output current) never imports it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any, Self
+
+from .. import _checks
+from ..errors import InvalidInputError, SourceError
+
+__all__ = ["Call", "ClusterOptions", "Completed", "Done", "Engine"]
+
+_log = logging.getLogger(__name__)
+
+#: A part file travels inside its task, so that the scheduler still holds it when the
+#: worker running the task dies (data scattered to that worker would die with it); Dask's
+#: warning about large tasks is for graphs that repeat data, which these do not.
+_CONFIG = {"distributed.admin.large-graph-warning-threshold": "4GiB"}
+
+
+@dataclass(frozen=True, slots=True)
+class ClusterOptions:
+    """Where the work runs.
+
+    Attributes
+    ----------
+    workers : int or None
+        Worker processes of a cluster on this machine (one thread each); None: the
+        number of cores (``os.cpu_count()``).  Ignored with *scheduler*.
+    memory_limit : str or float
+        Memory limit of each local worker, in bytes or as Dask writes it (``"2GiB"``);
+        ``"auto"``: the machine's memory shared out evenly.  A worker is restarted at
+        95 % of it, and its part retried.
+    scheduler : str or None
+        An existing cluster: its scheduler's address (``tcp://host:8786``) or a
+        scheduler file (``dask scheduler --scheduler-file FILE``).  None: start a cluster
+        on this machine.
+    retries : int
+        How often a call whose worker died is tried again (the local scheduler's
+        ``allowed-failures``; an existing scheduler keeps its own setting).
+    local_directory : str or None
+        Where local workers keep their scratch files (None: Dask's default, in the
+        system's temporary folder).
+    timeout_s : float
+        How long to wait for an existing scheduler to answer.
+    """
+
+    workers: int | None = None
+    memory_limit: str | float = "auto"
+    scheduler: str | None = None
+    retries: int = 2
+    local_directory: str | None = None
+    timeout_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.workers is not None:
+            object.__setattr__(self, "workers", _checks.integer("workers", self.workers))
+        object.__setattr__(self, "retries", _checks.integer("retries", self.retries, low=0))
+        _checks.positive("timeout_s", self.timeout_s)
+        if self.memory_limit != "auto":
+            from dask.utils import parse_bytes
+
+            try:
+                parse_bytes(self.memory_limit)
+            except (ValueError, TypeError):
+                raise InvalidInputError(
+                    f"`memory_limit` must be a size such as 2GiB or 2e9 bytes, got "
+                    f"{self.memory_limit!r}"
+                ) from None
+
+    @property
+    def local_workers(self) -> int:
+        return self.workers or os.cpu_count() or 1
+
+
+@dataclass(frozen=True, slots=True)
+class Call:
+    """``fn(*args)`` to run on a worker; *tag* comes back with its result."""
+
+    tag: Any
+    fn: Callable
+    args: tuple = ()
+    label: str = "call"
+
+
+@dataclass(frozen=True, slots=True)
+class Done:
+    """A result known without running anything (a part that is current): passed through."""
+
+    tag: Any
+    value: Any = None
+
+
+@dataclass(frozen=True, slots=True)
+class Completed:
+    """A finished :class:`Call` (or a :class:`Done`): its value, or why it failed."""
+
+    tag: Any
+    value: Any = None
+    error: str = ""
+
+
+class Engine:
+    """A Dask client, and a cluster of its own unless told a scheduler; started on first use.
+
+    Use as a context manager; leaving it closes the client and the cluster it started
+    (and cancels what still runs)::
+
+        with Engine(ClusterOptions(workers=2)) as engine:
+            for done in engine.run(Call(i, pow, (i, 2)) for i in range(10)):
+                print(done.tag, done.value)
+    """
+
+    def __init__(self, options: ClusterOptions | None = None) -> None:
+        self.options = options or ClusterOptions()
+        self._client = None
+        self._cluster = None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def started(self) -> bool:
+        return self._client is not None
+
+    @property
+    def client(self):
+        """The ``distributed.Client`` (starting the cluster or connecting to it first)."""
+        if self._client is None:
+            self._start()
+        return self._client
+
+    def _start(self) -> None:
+        try:
+            import dask
+            from distributed import Client, LocalCluster
+        except ImportError:  # pragma: no cover - a dependency of o3dgrasp
+            raise InvalidInputError(
+                "o3dgrasp batch needs Dask distributed: pip install 'dask[distributed]'"
+            ) from None
+        o = self.options
+        if o.scheduler:
+            where = (
+                {"scheduler_file": o.scheduler}
+                if os.path.isfile(o.scheduler)
+                else {"address": o.scheduler}
+            )
+            try:
+                self._client = Client(**where, timeout=o.timeout_s)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise SourceError(
+                    f"{o.scheduler}: no Dask scheduler answers "
+                    f"({' '.join(str(exc).split()) or type(exc).__name__})"
+                ) from None
+            return
+        config = {
+            "distributed.scheduler.allowed-failures": o.retries,
+            # One task per worker thread at a time: a worker that dies takes no queued,
+            # innocent part with it (each would count a death against its retries).
+            "distributed.scheduler.worker-saturation": 1.0,
+        }
+        kwargs = {"local_directory": o.local_directory} if o.local_directory else {}
+        with dask.config.set(config):
+            self._cluster = LocalCluster(
+                n_workers=o.local_workers,
+                threads_per_worker=1,
+                processes=True,
+                memory_limit=o.memory_limit,
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,  # failures are reported as rows
+                preload=["o3dgrasp.batch._worker"],
+                **kwargs,
+            )
+            self._client = Client(self._cluster)
+
+    def threads(self) -> int:
+        """Worker threads the cluster has now (at least 1)."""
+        return max(1, sum(self.client.nthreads().values()))
+
+    def run(
+        self, items: Iterable[Call | Done], *, window: int | None = None
+    ) -> Iterator[Completed]:
+        """Run each :class:`Call` on the cluster; yield it as it completes.
+
+        At most *window* calls are submitted at a time (default: twice the worker
+        threads, plus two, so that no worker waits); the next item is taken from *items*
+        only when one completes.  A :class:`Done` is yielded as it comes, starting nothing.
+        """
+        source = iter(items)
+        queue = None
+        running: dict[str, Call] = {}
+        exhausted = False
+        limit = 0
+        while True:
+            # Take items until the window is full; pass Done items straight through.
+            while not exhausted and (queue is None or queue.count() < limit):
+                item = next(source, None)
+                if item is None:
+                    exhausted = True
+                    break
+                if isinstance(item, Done):
+                    yield Completed(item.tag, item.value)
+                    continue
+                if queue is None:  # the first call: start the cluster (import Dask) now
+                    from distributed import as_completed
+
+                    limit = window or 2 * self.threads() + 2
+                    queue = as_completed()
+                future = self._submit(item)
+                running[future.key] = item
+                queue.add(future)
+            if queue is None or queue.is_empty():
+                if exhausted:
+                    return
+                continue
+            future = next(queue)
+            item = running.pop(future.key)
+            yield self._completed(item, future)
+            future.release()
+            if window is None and not exhausted:  # workers may have come or gone
+                limit = 2 * self.threads() + 2
+
+    def _submit(self, item: Call):
+        import dask
+
+        key = f"{item.label}-{uuid.uuid4().hex[:12]}"
+        with dask.config.set(_CONFIG):
+            return self.client.submit(item.fn, *item.args, key=key, pure=False)
+
+    def _completed(self, item: Call, future) -> Completed:
+        from distributed import KilledWorker
+
+        if future.status == "finished":
+            try:
+                return Completed(item.tag, future.result())
+            except Exception as exc:  # noqa: BLE001 - e.g. the result cannot be unpickled
+                return Completed(item.tag, error=_one_line(exc))
+        try:
+            exc = future.exception()
+        except Exception as e:  # noqa: BLE001 - cancelled, or the scheduler went away
+            exc = e
+        if isinstance(exc, KilledWorker):
+            tries = self.options.retries + 1 if self.options.scheduler is None else "several"
+            limit = (
+                f" of {self.options.memory_limit}"
+                if self.options.scheduler is None and self.options.memory_limit != "auto"
+                else ""
+            )
+            return Completed(
+                item.tag,
+                error=f"the worker running it died {tries} times (a crash, or its memory "
+                f"limit{limit})",
+            )
+        return Completed(item.tag, error=_one_line(exc))
+
+    def close(self) -> None:
+        """Close the client and the cluster this engine started (quietly, at any time)."""
+        client, cluster = self._client, self._cluster
+        self._client = self._cluster = None
+        for thing in (client, cluster):
+            if thing is not None:
+                with contextlib.suppress(Exception):
+                    thing.close(timeout=10)
+
+
+def _one_line(exc: BaseException | None) -> str:
+    if exc is None:
+        return "failed"
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return text if len(text) <= 500 else text[:497] + "…"

@@ -1,0 +1,169 @@
+"""The gripper as a pick check sees it: points on its pads, and the volume it sweeps.
+
+Gripper frame, mm: origin at the TCP, z along the approach (into the part), so that
+material above the contact plane has z < 0.  Heights here are *away* distances, measured
+from the contact plane away from the part (``away = -z``), as the gripper file's
+``[[body]]`` elements give them.
+
+The volume a grasp must find free is the gripper's body swept along its straight approach:
+
+* a gripper without ``[[body]]`` elements is a cylinder around the approach axis, of its
+  outline radius (the farthest contact point), from the contact plane up to the approach
+  distance: the body at the grasp and the pads' path from the pre-grasp in one;
+* with ``[[body]]`` elements (:mod:`o3dgrasp.gripper_body`: each a cylinder, box or a
+  mesh's height band from ``z_min`` to ``z_max``), each element swept from the
+  pre-grasp, away distances ``[z_min, z_max + approach]``, and the contact surface's
+  outline cylinder from the pre-grasp, ``[0, approach]``.
+
+Both are sampled by rays parallel to the approach, a ring of them on each cylinder's
+rim and coarser rings inside (:func:`sweep_rays`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from ..gripper import Gripper
+
+__all__ = ["PadSamples", "SweepRays", "disc_points", "pad_samples", "sweep_rays"]
+
+logger = logging.getLogger(__name__)
+
+#: Points sampled on each pad (about).
+PAD_SAMPLES = 25
+#: Spacing of the rays on a cylinder's rim, and the coarsest spacing inside, mm.
+RIM_SPACING_MM = 2.5
+INNER_SPACING_MM = 4.0
+
+
+@dataclass(frozen=True, slots=True)
+class PadSamples:
+    """Points on a gripper's pads: ``xy (S, 2)`` in the gripper frame (mm), ``pad (S,)``."""
+
+    xy: np.ndarray
+    pad: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class SweepRays:
+    """Rays along the approach that sample the swept volume (gripper frame, mm).
+
+    Ray ``q`` starts at ``(x, y, -start_mm)`` (``xy[q]``, ``start_mm[q]`` away from the
+    contact plane) and runs ``length_mm[q]`` towards the part: a hit before that end is
+    a collision.
+    """
+
+    xy: np.ndarray
+    start_mm: np.ndarray
+    length_mm: np.ndarray
+
+
+def pad_samples(gripper: Gripper) -> PadSamples:
+    """About :data:`PAD_SAMPLES` points on each pad: the pad footprints' pixel centres.
+
+    The footprints are rasterised (:meth:`~o3dgrasp.gripper.Gripper.pad_footprints`) at
+    the pixel that puts that many pixels on the smallest pad, so that circles,
+    rectangles and a mesh gripper's contact faces are all sampled the same way.
+    """
+    areas = [a for a in gripper.pad_areas_mm2 if a > 0] or [1.0]
+    pixel = max(math.sqrt(min(areas) / PAD_SAMPLES), 1e-3)
+    masks = gripper.pad_footprints(pixel, 0.0)
+    k = masks.shape[1] // 2
+    pads, rows, cols = np.nonzero(masks)
+    # Image offset (dx, dy) of gripper point (gx, gy) at angle 0: gx = dx, gy = -dy.
+    xy = np.stack([(cols - k) * pixel, -(rows - k) * pixel], axis=1).astype(np.float64)
+    return PadSamples(xy, pads.astype(np.int64))
+
+
+def disc_points(radius_mm: float) -> np.ndarray:
+    """Points ``(n, 2)`` on a disc: its centre, inner rings, and its rim densely.
+
+    The rim gets a point every :data:`RIM_SPACING_MM` (whatever enters the cylinder from
+    the side crosses it); inside, rings about :data:`INNER_SPACING_MM` apart (or a fifth
+    of the radius on large discs).
+    """
+    r = float(radius_mm)
+    if r <= 0:
+        return np.zeros((1, 2))
+    spacing = max(INNER_SPACING_MM, r / 5.0)
+    rings = max(1, math.ceil(r / spacing))
+    points = [np.zeros((1, 2))]
+    for k in range(1, rings + 1):
+        radius = r * k / rings
+        step = RIM_SPACING_MM if k == rings else spacing
+        n = max(6, math.ceil(2 * math.pi * radius / step))
+        angle = (np.arange(n) + 0.5 * (k % 2)) * (2 * math.pi / n)
+        points.append(radius * np.stack([np.cos(angle), np.sin(angle)], axis=1))
+    return np.concatenate(points)
+
+
+def _body_samples(gripper: Gripper) -> list[tuple[np.ndarray, float, float]] | None:
+    """The ``[[body]]`` elements as ray positions ``(n, 2)`` and heights ``(z_min, z_max)``.
+
+    A cylinder is sampled as its disc, a box as the disc around it (conservative), a mesh's
+    height band as the disc around the TCP through its farthest point, keeping the points
+    on its outline.  None when the gripper has no body (or one of a form this version
+    cannot read: then the outline cylinder stands in, with a warning).
+    """
+    body = getattr(gripper, "body", None)
+    if not body:
+        return None
+    out = []
+    for element in body:
+        samples = _element_samples(element)
+        if samples is None:
+            logger.warning(
+                "%s: a [[body]] element of an unknown form (%r); checking the gripper's "
+                "outline cylinder instead",
+                gripper.path,
+                getattr(element, "shape", type(element).__name__),
+            )
+            return None
+        out.append(samples)
+    return out
+
+
+def _element_samples(e) -> tuple[np.ndarray, float, float] | None:
+    try:
+        shape, z0, z1 = e.shape, float(e.z_min_mm), float(e.z_max_mm)
+        if shape == "cylinder":
+            xy = disc_points(e.diameter_mm / 2) + (e.x_mm, e.y_mm)
+        elif shape == "box":
+            xy = disc_points(math.hypot(e.width_mm, e.height_mm) / 2) + (e.x_mm, e.y_mm)
+        elif shape == "mesh":
+            xy = disc_points(e.radius_mm)
+            xy = xy[e.contains(xy[:, 0], xy[:, 1])] if hasattr(e, "contains") else xy
+        else:
+            return None
+    except (AttributeError, TypeError, ValueError):
+        return None
+    return np.asarray(xy, np.float64).reshape(-1, 2), z0, z1
+
+
+def sweep_rays(gripper: Gripper, *, approach_mm: float, clearance_mm: float) -> SweepRays:
+    """The rays that sample the volume a grasp with *gripper* must find free.
+
+    Material within *clearance_mm* of the contact plane is the part's own surface under
+    the gripper, not a collision: every ray ends there (or at its element's bottom).
+    """
+    outline = disc_points(gripper.radius_mm)
+    volumes = [(outline, 0.0, approach_mm)]  # the contact surface, from the pre-grasp
+    for xy, z0, z1 in _body_samples(gripper) or ():
+        volumes.append((xy, z0, z1 + approach_mm))
+    xy, start, length = [], [], []
+    for points, near, far in volumes:
+        end = max(near, clearance_mm)
+        if far <= end or not len(points):
+            continue
+        xy.append(points)
+        start.append(np.full(len(points), far))
+        length.append(np.full(len(points), far - end))
+    if not xy:
+        return SweepRays(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    return SweepRays(np.concatenate(xy), np.concatenate(start), np.concatenate(length))

@@ -1,0 +1,423 @@
+"""``o3dgrasp batch``: every part of a catalogue, on this machine's cores or a Dask cluster.
+
+The engine is :mod:`o3dgrasp.batch`; this module parses the options, says what each part's
+worker draws (:func:`render_part`: the JSON document exactly as ``o3dgrasp grasp --out``
+writes it, the index picture, ``--report`` PNGs, a ``--rrd`` recording), writes what
+comes back, shows progress and maps the outcome to an exit code (0: every part ok,
+1: a part failed, 2: bad arguments, 130: interrupted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import logging
+import os
+import sys
+import time
+
+from ..errors import InvalidInputError, O3dGraspError
+from ._options import (
+    add_grasp_options,
+    add_motion_options,
+    add_projection_options,
+    grippers_with_motion,
+    settings_from_args,
+)
+from .grasp import _key_value
+
+HELP = "grasps for every part of a catalogue (a folder or a manifest), on Dask"
+
+_log = logging.getLogger(__name__)
+
+#: Failed parts listed by name at the end (the summary files list them all).
+_FAILED_SHOWN = 20
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "batch",
+        help=HELP,
+        description=(
+            "Run `o3dgrasp grasp` on every part of CATALOGUE in parallel, on a Dask cluster "
+            "of this machine's cores or an existing one, and write each part's JSON (the "
+            "same bytes `grasp --out` writes), a summary (catalogue.csv, catalogue.json) "
+            "and index.html into DIR.  A re-run skips the parts whose output is current."
+        ),
+        epilog=(
+            "example: o3dgrasp batch samples/parts -g samples/grippers/pad_small.toml "
+            "-g samples/grippers/pad_large.toml --out-dir out/catalogue   (docs/batch.md)"
+        ),
+    )
+    p.add_argument(
+        "catalogue",
+        metavar="CATALOGUE",
+        help="a folder (every part file in it and its subfolders; every body of a "
+        "multi-body file) or a manifest (.csv or .toml) listing parts with their own "
+        "units, mass, density, body, source options and grippers",
+    )
+    p.add_argument(
+        "--gripper",
+        "-g",
+        metavar="G.toml",
+        action="append",
+        default=[],
+        help="gripper file (repeat for several; the best is selected); for the parts whose "
+        "manifest entry names none",
+    )
+    p.add_argument(
+        "--out-dir",
+        "-o",
+        metavar="DIR",
+        required=True,
+        help="where the outputs go: DIR/<part>.json, DIR/catalogue.csv, DIR/catalogue.json, "
+        "DIR/index.html, DIR/pictures/",
+    )
+    add_projection_options(
+        p,
+        units_help="the part files' length unit (default: the unit a STEP file declares, "
+        "else mm; a manifest's `units` wins)",
+    )
+    for action in p._actions:  # the shared help speaks of one file
+        if action.dest == "body":
+            action.help = (
+                "only this body (name or index) of each multi-body file (default: every "
+                "body, each with its own outputs <part>.<body>.json)"
+            )
+    p.add_argument(
+        "--source",
+        metavar="NAME",
+        help="read every part with this geometry source (default: the first that accepts "
+        "each file)",
+    )
+    p.add_argument(
+        "--source-option",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        type=_key_value,
+        help="option for the geometry source, for every part (repeatable)",
+    )
+    add_grasp_options(p)
+    add_motion_options(p)
+    out = p.add_argument_group("outputs besides the JSON, summary and index")
+    out.add_argument(
+        "--report",
+        action="store_true",
+        help="also write each part's heatmap and grasp PNGs to DIR/reports/<part>/",
+    )
+    out.add_argument(
+        "--rrd",
+        action="store_true",
+        help="also write each part's Rerun recording to DIR/recordings/<part>.rrd",
+    )
+    out.add_argument(
+        "--rrd-grasps",
+        type=int,
+        default=20,
+        metavar="N",
+        help="grasps per gripper drawn in full in a recording (default 20)",
+    )
+    run = p.add_argument_group("where it runs (Dask distributed)")
+    run.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help=f"worker processes on this machine, one thread each (default: the number of "
+        f"cores, {os.cpu_count()})",
+    )
+    run.add_argument(
+        "--memory-limit",
+        default="auto",
+        metavar="SIZE",
+        help="memory limit of each local worker, e.g. 2GiB; a worker over it is restarted "
+        "and its part retried (default auto: the machine's memory shared out evenly)",
+    )
+    run.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing Dask cluster: its scheduler's address (tcp://host:8786) "
+        "or a scheduler file; --workers and --memory-limit are then the cluster's own",
+    )
+    run.add_argument(
+        "--retries",
+        type=int,
+        default=2,
+        metavar="N",
+        help="how often a part whose worker died is tried again before it fails (default 2)",
+    )
+    run.add_argument(
+        "--force",
+        action="store_true",
+        help="compute every part, also those whose output is current",
+    )
+    p.set_defaults(run=run_batch)
+
+
+# ---------------------------------------------------------------- on the workers
+
+
+def _top_view(result) -> str | None:
+    """The view the index shows: the top (+z) when kept, else the first kept view."""
+    views = [m.view for m in result.selected.heatmaps]
+    if not views:
+        return None
+    return "+z" if "+z" in views else views[0]
+
+
+def render_part(
+    result, *, picture: bool = True, report: bool = False, rrd: bool = False, rrd_grasps: int = 20
+) -> dict:
+    """What a worker sends back for one part: output kind -> bytes (a folder: {name: bytes}).
+
+    ``json``: the document, byte for byte what ``o3dgrasp grasp --out`` writes;
+    ``picture``: the selected gripper's grasps in the top view (:func:`_top_view`),
+    for the index; ``report``: :func:`o3dgrasp.figures.report_pngs`; ``rrd``: the
+    recording of :func:`o3dgrasp.recording.log_result`.
+    """
+    from ..document import dumps, result_to_dict
+
+    out: dict = {"json": dumps(result_to_dict(result)).encode("utf-8")}
+    view = _top_view(result) if picture else None
+    if view is not None:
+        from ..figures import grasps_png
+
+        out["picture"] = grasps_png(result, result.selected, view, label_up_to=10)
+    if report:
+        from ..figures import report_pngs
+
+        out["report"] = report_pngs(result)
+    if rrd:
+        out["rrd"] = _recording(result, detailed_grasps=rrd_grasps)
+    return out
+
+
+def _recording(result, *, detailed_grasps: int) -> bytes:
+    """The result's recording as bytes (the worker writes it into a temporary folder)."""
+    import tempfile
+    from pathlib import Path
+
+    from .._files import Outputs
+    from ..recording import log_result, open_recording
+
+    with tempfile.TemporaryDirectory(prefix="o3dgrasp-rrd-") as tmp, Outputs() as outputs:
+        target = outputs.file(Path(tmp) / "part.rrd", "--rrd")
+        with open_recording(outputs, target) as rec:
+            log_result(result, rec, detailed_grasps=detailed_grasps)
+        outputs.commit()
+        return target.read_bytes()
+
+
+# ---------------------------------------------------------------- on the client
+
+
+class _Progress:
+    """A bar on a terminal, a line every ``every_s`` otherwise, nothing with -q."""
+
+    def __init__(self, total: int, *, quiet: bool, every_s: float = 10.0) -> None:
+        self.total, self.done, self.failed, self.skipped = total, 0, 0, 0
+        self.t0 = time.monotonic()
+        self._last = self.t0
+        self._every = every_s
+        self._quiet = quiet
+        self._bar = None
+        if not quiet and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, unit="part", file=sys.stderr, dynamic_ncols=True)
+
+    def note(self, outcome) -> None:
+        status = outcome.row.status
+        self.failed += status == "failed"
+        self.skipped += status == "skipped"
+        if not outcome.last:
+            return
+        self.done += 1
+        if self._bar is not None:
+            self._bar.set_postfix_str(
+                f"{self.failed} failed, {self.skipped} skipped", refresh=False
+            )
+            self._bar.update(1)
+        elif not self._quiet and time.monotonic() - self._last >= self._every:
+            self._last = time.monotonic()
+            print(self.line(), file=sys.stderr, flush=True)
+
+    def line(self) -> str:
+        elapsed = time.monotonic() - self.t0
+        text = (
+            f"o3dgrasp batch: {self.done}/{self.total} parts, {self.failed} failed, "
+            f"{self.skipped} skipped, {elapsed:.0f} s"
+        )
+        left = self.total - self.done
+        if self.done and left:
+            text += f", about {elapsed / self.done * left:.0f} s left"
+        return text
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def run_batch(args: argparse.Namespace) -> int:
+    from ..batch.catalogue import read_catalogue
+    from ..batch.engine import ClusterOptions
+    from ..batch.run import run_catalogue, skip_current
+    from ..batch.summary import read_summary
+    from ..batch.write import CatalogueWriter
+    from ..figures import is_report_file, require_matplotlib
+    from ..settings import describe
+
+    t0 = time.monotonic()
+    settings = settings_from_args(args)
+    options = dict(args.source_option)
+    if len(options) != len(args.source_option):
+        raise InvalidInputError("--source-option: a key is given twice")
+    if args.rrd_grasps < 0:
+        raise InvalidInputError(f"`--rrd-grasps` must be >= 0, got {args.rrd_grasps}")
+    try:
+        cluster = ClusterOptions(
+            workers=args.workers,
+            memory_limit=args.memory_limit,
+            scheduler=args.scheduler,
+            retries=args.retries,
+        )
+    except InvalidInputError as exc:  # in the words the user typed
+        text = str(exc)
+        for name in ("workers", "memory_limit", "retries"):
+            text = text.replace(f"`{name}`", f"`--{name.replace('_', '-')}`")
+        raise InvalidInputError(text) from None
+    require_matplotlib()  # the index pictures
+    kinds = ("json", *(("report",) if args.report else ()), *(("rrd",) if args.rrd else ()))
+    writer = CatalogueWriter(
+        args.out_dir,
+        kinds=kinds,
+        replaceable=is_report_file,
+        inputs=[args.catalogue, *args.gripper],
+    )
+    catalogue = read_catalogue(args.catalogue, exclude=[args.out_dir])
+    if not catalogue.parts:
+        raise InvalidInputError(f"{args.catalogue}: no part files in it")
+    skip = None
+    if not args.force:
+        skip = skip_current(read_summary(writer.root / "catalogue.json"), exists=writer.exists)
+    render = functools.partial(
+        render_part, report=args.report, rrd=args.rrd, rrd_grasps=args.rrd_grasps
+    )
+    outcomes = run_catalogue(
+        catalogue,
+        args.gripper,
+        settings,
+        render=render,
+        cluster=cluster,
+        skip=skip,
+        units=args.units,
+        source=args.source,
+        options=options,
+        body=args.body,
+        min_safety=args.min_safety,
+        adjust=lambda gripper: grippers_with_motion([gripper], args)[0],
+    )
+    progress = _Progress(len(catalogue.parts), quiet=args.quiet)
+    done: list = []
+    interrupted = False
+    broken = ""
+    try:
+        for outcome in outcomes:
+            outcome = _write(writer, outcome, inputs=[outcome.row.file])
+            for line in outcome.warnings:
+                _log.warning("%s", line)
+            done.append(outcome)
+            progress.note(outcome)
+    except KeyboardInterrupt:
+        interrupted = True
+    except O3dGraspError:
+        if not done:  # e.g. no scheduler at --scheduler: a bad argument
+            raise
+        broken = "the batch stopped: " + " ".join(str(sys.exc_info()[1]).split())
+    except Exception as exc:  # noqa: BLE001 - the cluster went away: still write the summary
+        broken = f"the batch stopped: {type(exc).__name__}: {' '.join(str(exc).split())}"
+    finally:
+        progress.close()
+    rows = _rows(done, catalogue, broken=broken)
+    _write_summary(writer, rows, catalogue=catalogue.location, settings=describe(settings))
+    outcomes.close()  # stops the cluster (already stopped when the loop ended by itself)
+    if not args.quiet:
+        _print_summary(rows, args, seconds=time.monotonic() - t0, interrupted=interrupted)
+    if interrupted:
+        print("o3dgrasp: interrupted; the summary lists the parts done", file=sys.stderr)
+        return 130
+    return 1 if any(r.status == "failed" for r in rows) else 0
+
+
+def _write(writer, outcome, *, inputs):
+    """Write an outcome's files; a part whose files cannot be written becomes failed."""
+    import dataclasses
+
+    if not outcome.files:
+        return outcome
+    try:
+        writer.write_part(outcome.row.part, outcome.files, inputs=inputs)
+    except O3dGraspError as exc:
+        row = dataclasses.replace(outcome.row, status="failed", error=str(exc), digest="")
+        return dataclasses.replace(outcome, row=row, files={})
+    return dataclasses.replace(outcome, files={})  # written: let the bytes go
+
+
+def _rows(done: list, catalogue, *, broken: str) -> list:
+    """The summary rows in catalogue order; with *broken*, the parts never done as failed."""
+    from ..batch.summary import SummaryRow
+
+    ordered = sorted(done, key=lambda o: (o.index, o.body_index))
+    rows = [o.row for o in ordered]
+    if broken:
+        seen = {o.index for o in done}
+        rows += [
+            SummaryRow(e.name, e.path, e.body or "", "failed", error=broken)
+            for i, e in enumerate(catalogue.parts)
+            if i not in seen
+        ]
+    return rows
+
+
+def _write_summary(writer, rows, *, catalogue: str, settings: dict) -> None:
+    from ..batch.index import index_html
+
+    def picture(row):
+        rel = writer.relative("picture", row.part)
+        return rel if row.ok and (writer.root / rel).exists() else None
+
+    def links(row):
+        out = {}
+        for kind, label in (("json", "JSON"), ("report", "report"), ("rrd", "recording")):
+            rel = writer.relative(kind, row.part)
+            if row.ok and (writer.root / rel).exists():
+                out[label] = rel + ("/" if kind == "report" else "")
+        return out
+
+    grid = settings["grid"]
+    notes = [
+        f"catalogue {catalogue}",
+        (
+            f"pixel {settings['pixel_size']:g} mm, grid {grid[0]:g} x {grid[1]:g} mm, "
+            f"views {settings['views']}"
+        ),
+    ]
+    page = index_html(rows, title="o3dgrasp catalogue", notes=notes, picture=picture, links=links)
+    writer.write_summary(rows, catalogue=catalogue, settings=settings, index_html=page)
+
+
+def _print_summary(rows, args, *, seconds: float, interrupted: bool) -> None:
+    counts = {s: sum(r.status == s for r in rows) for s in ("ok", "failed", "skipped")}
+    where = f"on {args.scheduler}" if args.scheduler else "on this machine"
+    head = "interrupted after" if interrupted else "done:"
+    print(
+        f"{head} {len(rows)} parts, {counts['ok']} ok, {counts['failed']} failed, "
+        f"{counts['skipped']} skipped, in {seconds:.1f} s {where}"
+    )
+    failed = [r for r in rows if r.status == "failed"]
+    for r in failed[:_FAILED_SHOWN]:
+        print(f"  failed: {r.part}: {r.error}")
+    out = args.out_dir.rstrip("/")
+    if len(failed) > _FAILED_SHOWN:
+        print(f"  … {len(failed) - _FAILED_SHOWN} more failed parts in {out}/catalogue.csv")
+    print(f"wrote {out}/catalogue.csv, {out}/catalogue.json and {out}/index.html")

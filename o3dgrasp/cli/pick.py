@@ -1,0 +1,301 @@
+"""``o3dgrasp pick``: the grasps of the parts found in a filled bin that are free right now."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from dataclasses import fields
+
+from ..bin.model import PickSettings
+
+HELP = "choose, for the parts found in a filled bin, the grasps that are free right now"
+
+_log = logging.getLogger(__name__)
+# The field defaults, read without building a PickSettings (which imports numpy).
+_DEFAULT = {f.name: f.default for f in fields(PickSettings)}
+
+
+def _xyz(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(w) for w in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z, got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ..settings import UNITS_TO_MM
+
+    p = sub.add_parser(
+        "pick",
+        help=HELP,
+        description=(
+            "Check every grasp of every detected part against the bin's scan: within the "
+            "tilt, every switched-on pad on surface the scan sees, the gripper's swept "
+            "volume free of the scan and the bin, and holding. Prints the pick order and "
+            "writes the free grasps in the world frame (docs/formats.md)."
+        ),
+        epilog=(
+            "example: o3dgrasp pick --scene samples/bin/scan.npy --poses samples/bin/POSES.json "
+            "--bin 0,0,0,450,330,150 --out picks.json"
+        ),
+    )
+    p.add_argument(
+        "--scene",
+        metavar="SCAN",
+        required=True,
+        help="the bin's point cloud in the world frame (PLY, PCD, XYZ, PTS, NPY)",
+    )
+    p.add_argument(
+        "--poses",
+        metavar="POSES.json",
+        required=True,
+        help="the detections: units and instances with id, grasps JSON and world_from_object",
+    )
+    p.add_argument(
+        "--bin",
+        metavar="BOX|MESH",
+        help="the bin: its inner box xmin,ymin,zmin,xmax,ymax,zmax (world frame, the poses' "
+        "units) or a mesh file; without it only the scan constrains the gripper",
+    )
+    p.add_argument(
+        "--max-tilt",
+        type=float,
+        default=_DEFAULT["max_tilt_deg"],
+        metavar="DEG",
+        help=f"largest angle of the approach from straight down (default {_DEFAULT['max_tilt_deg']:g})",
+    )
+    p.add_argument(
+        "--sensor",
+        type=_xyz,
+        metavar="X,Y,Z",
+        help="the sensor's position (world frame, the poses' units); default: far above "
+        "along --up (an orthographic view)",
+    )
+    p.add_argument(
+        "--up",
+        default="+z",
+        metavar="DIR",
+        help="the world's up: +z (default), -y, ... or X,Y,Z",
+    )
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=_DEFAULT["surface_tolerance_mm"],
+        metavar="MM",
+        help="how far scan points may lie from a part's surface and still show it, and "
+        "material above the contact plane still be the part's own (with the gripper's "
+        f"compliance); keep it below the sheet thickness (default {_DEFAULT['surface_tolerance_mm']:g})",
+    )
+    p.add_argument(
+        "--min-seen",
+        type=float,
+        default=_DEFAULT["min_seen_fraction"],
+        metavar="F",
+        help="fraction of each switched-on pad's material the scan must see "
+        f"(default {_DEFAULT['min_seen_fraction']:g})",
+    )
+    p.add_argument(
+        "--approach-distance",
+        type=float,
+        metavar="MM",
+        help="straight approach from the pre-grasp (default: the gripper's, else 50)",
+    )
+    p.add_argument(
+        "--allow-unknown-holds",
+        action="store_true",
+        help="count grasps whose holding is unknown (null: no mass) as holding",
+    )
+    p.add_argument(
+        "--gripper",
+        action="append",
+        metavar="NAME",
+        help="only the grasps of this gripper (repeatable; default: every gripper of each "
+        "grasps JSON)",
+    )
+    p.add_argument(
+        "--scan-units",
+        choices=tuple(UNITS_TO_MM),
+        help="the scan's length unit (default: the poses' units)",
+    )
+    p.add_argument(
+        "--scan-pixel",
+        type=float,
+        metavar="MM",
+        help="pixel of the sensor's range image (default: 1.5 x the scan's point spacing)",
+    )
+    p.add_argument(
+        "--out",
+        "-o",
+        metavar="FILE.json",
+        help="write the picks as JSON (atomically); - writes it to standard output, and the "
+        "table to standard error",
+    )
+    rec = p.add_argument_group("Rerun recording", "the scan, the parts and their grasps by verdict")
+    rec.add_argument("--rrd", metavar="FILE.rrd", help="write a recording file (atomically)")
+    rec.add_argument(
+        "--spawn", action="store_true", help="start a local Rerun viewer and stream to it"
+    )
+    rec.add_argument(
+        "--connect",
+        nargs="?",
+        const="rerun+http://127.0.0.1:9876/proxy",
+        metavar="URL",
+        help="stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy)",
+    )
+    p.set_defaults(run=run)
+
+
+def settings_from_args(args: argparse.Namespace) -> PickSettings:
+    """The :class:`PickSettings` of the command's options (errors in the options' words)."""
+    from ..errors import InvalidInputError
+    from ..settings import UNITS_TO_MM
+    from ..sources.pointcloud import parse_direction
+
+    up = tuple(parse_direction(args.up, "--up"))
+    sensor = None
+    if args.sensor is not None:
+        from ..bin.inputs import read_poses
+
+        units, _ = read_poses(args.poses)
+        sensor = tuple(x * UNITS_TO_MM[units] for x in args.sensor)
+    names = {
+        "max_tilt_deg": "--max-tilt",
+        "surface_tolerance_mm": "--tolerance",
+        "min_seen_fraction": "--min-seen",
+        "approach_distance_mm": "--approach-distance",
+        "scan_pixel_mm": "--scan-pixel",
+    }
+    try:
+        return PickSettings(
+            max_tilt_deg=args.max_tilt,
+            up=up,
+            sensor_mm=sensor,
+            surface_tolerance_mm=args.tolerance,
+            min_seen_fraction=args.min_seen,
+            approach_distance_mm=args.approach_distance,
+            allow_unknown_holds=args.allow_unknown_holds,
+            scan_pixel_mm=args.scan_pixel,
+        )
+    except InvalidInputError as exc:
+        text = str(exc)
+        for field, option in names.items():
+            text = text.replace(f"`{field}`", f"`{option}`")
+        raise InvalidInputError(text) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from .._files import STDOUT, Outputs
+    from ..bin import check_picks, load_scene
+    from ..document import dumps, picks_to_dict
+
+    settings = settings_from_args(args)
+    to_stdout = args.out == STDOUT
+    with Outputs(inputs=[args.scene, args.poses]) as outputs:
+        out = outputs.file(args.out, "--out") if args.out and not to_stdout else None
+        rrd = outputs.file(args.rrd, "--rrd") if args.rrd else None
+        if args.connect:
+            from ..recording import check_viewer_url
+
+            check_viewer_url(args.connect)
+        t0 = time.perf_counter()
+        scene = load_scene(
+            args.scene,
+            args.poses,
+            bin=args.bin,
+            scan_units=args.scan_units,
+            grippers=tuple(args.gripper) if args.gripper else None,
+        )
+        _log.info("loaded the scene in %.3f s", time.perf_counter() - t0)
+        result = check_picks(scene, settings)
+        _log.info(
+            "checks: %s",
+            ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in result.timings_s.items()),
+        )
+        if rrd is not None or args.spawn or args.connect:
+            from ..recording import log_picks, open_recording
+
+            with open_recording(outputs, rrd, spawn=args.spawn, connect=args.connect) as rec:
+                log_picks(result, rec)
+        document = picks_to_dict(result)
+        text = dumps(document, one_per_line=("free",))
+        if out is not None:
+            outputs.stage(out, text.encode("utf-8"))
+        outputs.commit()
+    if to_stdout:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    if not args.quiet:
+        say = sys.stderr if to_stdout else sys.stdout
+        print_summary(result, document, file=say)
+        if args.out and not to_stdout:
+            print(f"wrote {args.out}", file=say)
+        if args.rrd:
+            print(f"wrote {args.rrd}; look at it with: rerun {args.rrd}", file=say)
+    return 0
+
+
+def print_summary(result, document: dict, *, file=None) -> None:
+    """The table a user reads: the scene, then one line per instance in pick order."""
+    file = file or sys.stdout
+
+    def say(line: str = "") -> None:
+        print(line, file=file)
+
+    scene = result.scene
+    s = result.settings
+    where = (
+        "far above (orthographic)"
+        if s.sensor_mm is None
+        else "at (" + ", ".join(f"{x:g}" for x in s.sensor_mm) + ") mm"
+    )
+    say(
+        f"scan: {scene.scan_path} ({len(scene.scan_mm)} points; range image "
+        f"{result.pixel_mm:.2g} mm pixels; sensor {where})"
+    )
+    if scene.bin is None:
+        say("bin: none given (only the scan constrains the gripper)")
+    elif scene.bin.box_mm is not None:
+        lo, hi = scene.bin.box_mm
+        say(
+            "bin: box ("
+            + ", ".join(f"{x:g}" for x in lo)
+            + ") .. ("
+            + ", ".join(f"{x:g}" for x in hi)
+            + ") mm"
+        )
+    else:
+        say(f"bin: mesh {scene.bin.path}")
+    say(f"poses: {scene.poses_path} ({len(scene.instances)} instances, units {scene.units})")
+    picked = {i: n + 1 for n, i in enumerate(result.order)}
+    rows = [*result.order, *(i for i in range(len(scene.instances)) if i not in picked)]
+    width = max([8, *(len(i.id) for i in scene.instances)])
+    from ..settings import UNITS_TO_MM
+
+    scale = 1.0 / UNITS_TO_MM[scene.units]
+    say(
+        f"{'pick':>4}  {'instance':<{width}}  {'grasps':>6}  {'free':>5}  {'tilt':>5}  "
+        f"{'covered':>7}  {'collision':>9}  {'holds':>5}  {'exposed':>7}  {'height':>7}  best free grasp"
+    )
+    for i in rows:
+        inst, p = scene.instances[i], result.instances[i]
+        r = p.rejected()
+        if len(p.free):
+            k = p.free[0]
+            best = (
+                f"#{inst.rank[k]} {inst.grippers[inst.gripper_index[k]].name} "
+                f"(score {inst.score[k]:.3f}, tilt {p.tilt_deg[k]:.0f}°)"
+            )
+        else:
+            best = "no free grasp"
+        say(
+            f"{picked.get(i, '–'):>4}  {inst.id:<{width}}  {inst.count:6d}  {len(p.free):5d}  "
+            f"{r['tilt']:5d}  {r['covered']:7d}  {r['collision']:9d}  {r['holds']:5d}  "
+            f"{p.exposure:7.2f}  {p.height_mm * scale:7.1f}  {best}"
+        )
+    if not result.order:
+        say("no instance has a free grasp")

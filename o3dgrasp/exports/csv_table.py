@@ -1,0 +1,95 @@
+"""``csv``: one row per grasp, in rank order, for robot controllers that read tables.
+
+Columns: ``rank, gripper, score, holds`` (``true``, ``false``, or empty when the part's
+mass is unknown), the TCP position ``x_<unit>, y_<unit>, z_<unit>`` in ``--units``, and
+the TCP orientation in the part file's frame as ``--rotation`` asks:
+
+- ``quat-xyzw``: ``qx, qy, qz, qw`` (unit quaternion, qw >= 0);
+- ``quat-wxyz``: ``qw, qx, qy, qz`` (the same, scalar first: ABB's q1..q4);
+- ``rotvec``: ``rx_rad, ry_rad, rz_rad``, the rotation vector (axis x angle, radians; UR);
+- ``euler-zyx-deg``: ``a_deg, b_deg, c_deg``, R = Rz(A) · Ry(B) · Rx(C), degrees (KUKA's
+  A B C; at B = ±90° only A - C or A + C is defined, and C is written 0).
+
+Every rotation comes from the grasp's ``matrix`` through scipy's ``Rotation``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import warnings
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ._convert import length_factor, quaternions_xyzw, scaled
+
+if TYPE_CHECKING:
+    from . import ExportOptions
+    from ._document import GraspsDocument, GripperGrasps
+
+__all__ = ["ROTATION_COLUMNS", "export", "rotation_columns"]
+
+#: The header of the rotation columns of each ``--rotation``.
+ROTATION_COLUMNS = {
+    "quat-xyzw": ("qx", "qy", "qz", "qw"),
+    "quat-wxyz": ("qw", "qx", "qy", "qz"),
+    "rotvec": ("rx_rad", "ry_rad", "rz_rad"),
+    "euler-zyx-deg": ("a_deg", "b_deg", "c_deg"),
+}
+
+
+def rotation_columns(rotations: np.ndarray, kind: str) -> np.ndarray:
+    """(N, 3) rotation matrices as the (N, k) columns of *kind* (:data:`ROTATION_COLUMNS`)."""
+    from scipy.spatial.transform import Rotation
+
+    if len(rotations) == 0:
+        return np.zeros((0, len(ROTATION_COLUMNS[kind])))
+    poses = np.zeros((len(rotations), 4, 4))
+    poses[:, :3, :3] = rotations
+    if kind == "quat-xyzw":
+        return quaternions_xyzw(poses)
+    if kind == "quat-wxyz":
+        return quaternions_xyzw(poses)[:, [3, 0, 1, 2]]
+    r = Rotation.from_matrix(rotations)
+    if kind == "rotvec":
+        return r.as_rotvec() + 0.0
+    with warnings.catch_warnings():  # gimbal lock (B = ±90°): scipy sets C = 0, as documented
+        warnings.simplefilter("ignore", UserWarning)
+        return r.as_euler("ZYX", degrees=True) + 0.0  # intrinsic Z, Y', X'': A, B, C
+
+
+def _holds(value: bool | None) -> str:
+    return "" if value is None else "true" if value else "false"
+
+
+def export(document: GraspsDocument, grasps: GripperGrasps, options: ExportOptions) -> bytes:
+    unit = options.units
+    poses = scaled(grasps.object_from_tcp, length_factor(document.units, unit))
+    rotation = rotation_columns(poses[:, :3, :3], options.rotation)
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(
+        [
+            "rank",
+            "gripper",
+            "score",
+            "holds",
+            f"x_{unit}",
+            f"y_{unit}",
+            f"z_{unit}",
+            *ROTATION_COLUMNS[options.rotation],
+        ]
+    )
+    for i, rank in enumerate(grasps.ranks.tolist()):
+        writer.writerow(
+            [
+                rank,
+                grasps.name,
+                repr(float(grasps.scores[i])),
+                _holds(grasps.holds[i]),
+                *map(repr, poses[i, :3, 3].tolist()),
+                *map(repr, rotation[i].tolist()),
+            ]
+        )
+    return out.getvalue().encode("utf-8")

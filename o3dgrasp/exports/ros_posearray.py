@@ -1,0 +1,29 @@
+"""``ros-posearray``: the TCP poses as a ROS 2 geometry_msgs/PoseArray in YAML.
+
+One pose per grasp, in rank order, in the part file's frame (``header.frame_id`` =
+``--frame``); positions in ``--units``, orientation the unit quaternion (x, y, z, w) with
+w >= 0.  The text is what ``ros2 topic pub TOPIC geometry_msgs/msg/PoseArray "$(cat
+FILE)"`` takes.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from ._convert import header, length_factor, pose_messages, scaled, yaml_bytes
+
+if TYPE_CHECKING:
+    from . import ExportOptions
+    from ._document import GraspsDocument, GripperGrasps
+
+__all__ = ["export", "pose_array"]
+
+
+def pose_array(document: GraspsDocument, grasps: GripperGrasps, options: ExportOptions) -> dict:
+    """The PoseArray message as a dict."""
+    poses = scaled(grasps.object_from_tcp, length_factor(document.units, options.units))
+    return {"header": header(options.frame), "poses": pose_messages(poses)}
+
+
+def export(document: GraspsDocument, grasps: GripperGrasps, options: ExportOptions) -> bytes:
+    return yaml_bytes(pose_array(document, grasps, options))
