@@ -19,6 +19,7 @@ import stat
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Self
 
 from .errors import SourceError
 
@@ -90,7 +91,7 @@ class Outputs:
         self._targets: dict[str, str] = {}  # resolved target -> the option that named it
         self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
 
-    def __enter__(self) -> Outputs:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:

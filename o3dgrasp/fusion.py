@@ -153,6 +153,9 @@ def angle_maps(
             view.mask, view.height_mm, plan.body_footprints, lower_mm=plan.body_lower_mm
         )
     good = _good_bits(view, plan, switchable=gripper.switchable)
+    bands = (
+        _height_bands(view, spectra, compliance_mm=gripper.compliance_mm) if stepped_view else None
+    )
     for a, (pads, footprint) in enumerate(zip(plan.pad_footprints, plan.footprints, strict=True)):
         if gripper.switchable:
             # Per-pad counts; only pads with enough of their area on material are on.
@@ -160,14 +163,18 @@ def angle_maps(
                 hm.correlate_spectrum(spectra.mask_f, pads.astype(np.float64), spectra)
             )
             if stepped_view:
-                _contact_counts(counts, view, pads, compliance_mm=gripper.compliance_mm)
+                _contact_counts(
+                    counts, view, pads, compliance_mm=gripper.compliance_mm, bands=bands,
+                    spectra=spectra,
+                )
             on = counts >= gripper.pad_min_overlap * pads.sum(axis=(1, 2))[:, None, None] - 1e-9
             overlap.append((counts * on).sum(axis=0))
         else:
             counts = hm.overlap_counts(spectra, footprint)
             if stepped_view:
                 _contact_counts(
-                    counts[None], view, footprint[None], compliance_mm=gripper.compliance_mm
+                    counts[None], view, footprint[None], compliance_mm=gripper.compliance_mm,
+                    bands=bands, spectra=spectra,
                 )
             overlap.append(counts)
         if height_range <= _FLAT_MM:  # a flat view: every plane fit is exact
@@ -226,44 +233,92 @@ def _set_bits(good: GoodAnchors, angle: int, ok: np.ndarray) -> None:
         good.bits[i // 8] |= layer.astype(np.uint8) << np.uint8(i % 8)
 
 
-def _contact_counts(
-    counts: np.ndarray, view: View, pads: np.ndarray, *, compliance_mm: float
-) -> None:
-    """Turn (P, H, W) per-pad overlap counts into contact counts, in place.
+#: At most this many height bands are correlated by FFT (:func:`_contact_counts`); a view
+#: with more (a curved or sloped part) takes the direct gather near its steps instead.
+_MAX_BANDS = 8
 
-    Only anchors near a height step can differ: those whose footprint's bounding box holds
-    material more than *compliance_mm* apart in height.  There the contact is gathered
-    directly (:func:`~o3dgrasp.contact.pad_overlaps_at`): material within the compliance
-    of the anchor's height.
+
+@dataclass(frozen=True, slots=True)
+class _Bands:
+    """A view's material split into height bands a little narrower than the compliance.
+
+    ``index`` (H, W) int64 is each part pixel's band (floor of height / width); ``spectra``
+    holds each band's mask spectrum, padded like the view's :class:`~o3dgrasp.heatmaps.
+    PartSpectra`, or is None when the view has more than :data:`_MAX_BANDS` bands.
     """
-    import cv2
 
-    k = pads.shape[-1]
-    box = np.ones((k, k), np.uint8)
-    h = view.height_mm.astype(np.float32)
-    high = cv2.dilate(
-        np.where(view.mask, h, -np.inf).astype(np.float32),
-        box,
-        borderType=cv2.BORDER_CONSTANT,
-        borderValue=-np.inf,
-    )
-    low = cv2.erode(
-        np.where(view.mask, h, np.inf).astype(np.float32),
-        box,
-        borderType=cv2.BORDER_CONSTANT,
-        borderValue=np.inf,
-    )
-    rows, cols = np.nonzero(view.mask & (high - low > compliance_mm) & (counts.sum(axis=0) > 0))
+    index: np.ndarray
+    levels: np.ndarray
+    spectra: list[np.ndarray] | None
+
+
+def _height_bands(view: View, spectra: hm.PartSpectra, *, compliance_mm: float) -> _Bands:
+    import scipy.fft
+
+    # Narrower than the compliance by a hair, so that two heights of one band are always
+    # closer than the compliance, float rounding included.
+    width = compliance_mm * (1.0 - 1e-6)
+    index = np.where(view.mask, np.floor(view.height_mm.astype(np.float64) / width), 0)
+    index = index.astype(np.int64)
+    levels = np.unique(index[view.mask])
+    if len(levels) > _MAX_BANDS:
+        return _Bands(index, levels, None)
+    masks = np.stack([view.mask & (index == b) for b in levels]).astype(np.float64)
+    band_f = scipy.fft.rfft2(masks, s=spectra.fft_shape, axes=(-2, -1))
+    return _Bands(index, levels, list(band_f))
+
+
+def _contact_counts(
+    counts: np.ndarray,
+    view: View,
+    pads: np.ndarray,
+    *,
+    compliance_mm: float,
+    bands: _Bands,
+    spectra: hm.PartSpectra,
+) -> None:
+    """Turn (P, H, W) per-pad overlap counts into contact counts, in place (exact).
+
+    A pixel touches the pad when its height is within *compliance_mm* of the anchor's.
+    With the heights split into bands a little narrower than the compliance, material of
+    the anchor's own band always touches and material two or more bands away never
+    does, so the contact count is the FFT correlation of the anchor's band alone, except
+    where the pad also covers material one band away: only there (the anchors beside a
+    step) is the contact gathered directly (:func:`~o3dgrasp.contact.pad_overlaps_at`).
+    """
+    mask = view.mask
+    if bands.spectra is None:  # many bands: gather wherever the pad's box spans a step
+        import cv2
+
+        k = pads.shape[-1]
+        box = np.ones((k, k), np.uint8)
+        h = view.height_mm.astype(np.float32)
+        high = cv2.dilate(np.where(mask, h, -np.inf).astype(np.float32), box,
+                          borderType=cv2.BORDER_CONSTANT, borderValue=-np.inf)
+        low = cv2.erode(np.where(mask, h, np.inf).astype(np.float32), box,
+                        borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+        direct = mask & (high - low > compliance_mm) & (counts.sum(axis=0) > 0)
+    else:
+        direct = np.zeros(mask.shape, bool)
+        kernels = pads.astype(np.float64)
+        for b, band_f in zip(bands.levels, bands.spectra, strict=True):
+            in_band = np.rint(hm.correlate_spectrum(band_f, kernels, spectra))
+            here = mask & (bands.index == b)
+            counts[:, here] = in_band[:, here]
+            # anchors one band away also see this band's material: decided directly
+            beside = mask & (np.abs(bands.index - b) == 1)
+            direct |= beside & (in_band > 0).any(axis=0)
+    rows, cols = np.nonzero(direct)
     if len(rows):
-        direct = pad_overlaps_at(
-            view.mask,
+        exact = pad_overlaps_at(
+            mask,
             pads,
             rows=rows,
             cols=cols,
             height_mm=view.height_mm,
             tolerance_mm=compliance_mm,
         )
-        counts[:, rows, cols] = direct.T
+        counts[:, rows, cols] = exact.T
 
 
 def term_maxima(maps: Sequence[AngleMaps]) -> dict[str, float]:

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .gripper import AnglePlan, Gripper
 from .contact import Contact, contact_at
+from .gripper import AnglePlan, Gripper
 from .holding import HOLDS_NOT, HOLDS_UNKNOWN, Load, holding
 from .projection import View
 from .results import CellPicks, Grasp, ViewHeatmaps

@@ -32,8 +32,14 @@ def _brute_force_contact(view, footprint, compliance_mm):
     return out
 
 
+@pytest.mark.parametrize("max_bands", [8, 0])  # height bands by FFT, or the direct gather
 @pytest.mark.parametrize("seed", range(4))
-def test_contact_overlap_equals_a_loop_over_every_pixel_on_random_stepped_parts(seed):
+def test_contact_overlap_equals_a_loop_over_every_pixel_on_random_stepped_parts(
+    seed, max_bands, monkeypatch
+):
+    import o3dgrasp.fusion
+
+    monkeypatch.setattr(o3dgrasp.fusion, "_MAX_BANDS", max_bands)
     rng = np.random.default_rng(seed)
     ribs = tuple(sorted(rng.choice(np.arange(10.0, 70.0, 7.0), size=3, replace=False)))
     v, t = shapes.ribbed_plate(

@@ -29,7 +29,7 @@ def test_a_cup_over_a_holes_edge_never_seals_and_never_holds(max_open):
     part = make_part(*shapes.plate_with_holes(holes=[HOLE], segments=256))
     cup = _cup(max_open_fraction=max_open)
     grasps = generate_grasps(part, cup, Settings(mass_kg=0.5)).selected.grasps
-    hx, hy, hd = HOLE
+    hx, hy, _ = HOLE
     across = []
     for g in grasps:
         d = math.hypot(g.position_mm[0] - hx, g.position_mm[1] - hy)

@@ -432,9 +432,11 @@ def panel_sweep(runs: int) -> str:
         rows.append((w, h, px, pixels, statistics.median(walls), max(peaks)))
     per_px_600 = next(r[4] / r[3] for r in rows if r[:3] == (600, 400, 1.0))
     lines = [
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores; whole `o3dgrasp grasp` "
-        f"processes (imports and the JSON of every grasp included), pad_small + cups_4; median "
-        f"of {runs} runs (one at 0.5 mm).",
+        (
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores; whole `o3dgrasp grasp` "
+            f"processes (imports and the JSON of every grasp included), pad_small + cups_4; "
+            f"median of {runs} runs (one at 0.5 mm)."
+        ),
         "",
         "| panel (mm) | pixel | top-view pixels | whole process | peak RSS | time per pixel vs 600 x 400 |",
         "|---|---|---|---|---|---|",

@@ -100,7 +100,7 @@ def obj() -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
-def _ply_header(fmt: str, vertex_props: list[str], counts: dict[str, int], face: bool) -> str:
+def _ply_header(fmt: str, vertex_props: list[str], counts: dict[str, int], *, face: bool) -> str:
     lines = ["ply", f"format {fmt} 1.0", "comment o3dgrasp fuzz seed"]
     lines.append(f"element vertex {counts['vertex']}")
     lines += [f"property float {p}" for p in vertex_props]
@@ -111,7 +111,7 @@ def _ply_header(fmt: str, vertex_props: list[str], counts: dict[str, int], face:
 
 def ply_mesh() -> bytes:
     v, t = _box()
-    head = _ply_header("binary_little_endian", ["x", "y", "z"], {"vertex": 8, "face": 12}, True)
+    head = _ply_header("binary_little_endian", ["x", "y", "z"], {"vertex": 8, "face": 12}, face=True)
     body = b"".join(struct.pack("<3f", *p) for p in v)
     body += b"".join(struct.pack("<B3i", 3, *tri) for tri in t)
     return head.encode() + body
@@ -119,7 +119,7 @@ def ply_mesh() -> bytes:
 
 def ply_mesh_ascii() -> bytes:
     v, t = _box()
-    head = _ply_header("ascii", ["x", "y", "z"], {"vertex": 8, "face": 12}, True)
+    head = _ply_header("ascii", ["x", "y", "z"], {"vertex": 8, "face": 12}, face=True)
     body = "".join("{:g} {:g} {:g}\n".format(*p) for p in v)
     body += "".join("3 {} {} {}\n".format(*tri) for tri in t)
     return (head + body).encode()
@@ -188,14 +188,14 @@ def _scan() -> list[tuple[float, float, float]]:
 def ply_cloud() -> bytes:
     pts = _scan()
     head = _ply_header(
-        "binary_little_endian", ["x", "y", "z", "nx", "ny", "nz"], {"vertex": len(pts)}, False
+        "binary_little_endian", ["x", "y", "z", "nx", "ny", "nz"], {"vertex": len(pts)}, face=False
     )
     return head.encode() + b"".join(struct.pack("<6f", *p, 0, 0, 1) for p in pts)
 
 
 def ply_cloud_ascii() -> bytes:
     pts = _scan()
-    head = _ply_header("ascii", ["x", "y", "z"], {"vertex": len(pts)}, False)
+    head = _ply_header("ascii", ["x", "y", "z"], {"vertex": len(pts)}, face=False)
     return (head + "".join("{:.4f} {:.4f} {:.4f}\n".format(*p) for p in pts)).encode()
 
 
@@ -465,7 +465,7 @@ class Outcome:
         return self.verdict in ("ok", "error")
 
 
-def judge(case: Case, returncode: int | None, stdout: str, stderr: str) -> Outcome:
+def judge(case: Case, returncode: int | None, *, stdout: str, stderr: str) -> Outcome:
     """Classify a finished CLI run (None: it hung and was killed)."""
     if returncode is None:
         return Outcome(case, "hang", "killed after the time limit")
@@ -522,8 +522,8 @@ def run_cli(case: Case, *, timeout_s: float = 60.0) -> Outcome:
             cwd=case.path.parent, env=_environment(), stdin=subprocess.DEVNULL,
         )
     except subprocess.TimeoutExpired:
-        return judge(case, None, "", "")
-    return judge(case, done.returncode, done.stdout, done.stderr)
+        return judge(case, None, stdout="", stderr="")
+    return judge(case, done.returncode, stdout=done.stdout, stderr=done.stderr)
 
 
 def run_cli_cases(cases: list[Case], *, jobs: int = 1, timeout_s: float = 60.0,
@@ -654,7 +654,7 @@ def _collect(
             errors.seek(0)
             stderr = errors.read().decode("utf-8", "replace")
             if len(done) < len(todo):
-                outcome = judge(todo[len(done)], code if code else 1, "", stderr)
+                outcome = judge(todo[len(done)], code if code else 1, stdout="", stderr=stderr)
                 done.append(outcome if code else Outcome(outcome.case, "exit 0 early"))
             break
         buffer += chunk

@@ -65,7 +65,7 @@ def _image(entity) -> tuple[np.ndarray, str, tuple[float, float]]:
     return data, cmap, (lo, hi)
 
 
-def _heatmap(fig, ax, entity, title: str, unit: str = "") -> None:
+def _heatmap(fig, ax, entity, *, title: str, unit: str = "") -> None:
     data, cmap, (lo, hi) = _image(entity)
     h, w = data.shape
     shown = np.ma.masked_invalid(data)
@@ -144,7 +144,7 @@ def _picks(ax, data: dict, base: str) -> None:
     ax.legend(fontsize=6, loc="lower right", framealpha=0.85, markerscale=1.5)
 
 
-def _scene(ax, data: dict, gripper: str, units: str) -> None:
+def _scene(ax, data: dict, *, gripper: str, units: str) -> None:
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     mesh = data["/world/part"].values
@@ -244,7 +244,7 @@ def draw(rrd: Path, out: Path, *, dpi: int = 100) -> Path:
     )
     left = outer[0].subgridspec(2, 1, height_ratios=[4, 1], hspace=0.02)
     ax3 = fig.add_subplot(left[0], projection="3d")
-    _scene(ax3, data, gripper, units)
+    _scene(ax3, data, gripper=gripper, units=units)
     ax3.set_title(
         f"3-D scene: grasps of {gripper}, top 10 with approach and footprint", fontsize=10
     )
@@ -276,9 +276,9 @@ def draw(rrd: Path, out: Path, *, dpi: int = 100) -> Path:
         if name == "candidates":
             _candidates(ax, data[f"{base}/candidates"])
         elif name == "height":
-            _heatmap(fig, ax, data[f"/views/{view}/height"], "height image [mm]", "mm")
+            _heatmap(fig, ax, data[f"/views/{view}/height"], title="height image [mm]", unit="mm")
         else:
-            _heatmap(fig, ax, data[f"{base}/{name}"], _TITLES[name])
+            _heatmap(fig, ax, data[f"{base}/{name}"], title=_TITLES[name])
             if name == "H_c":
                 _picks(ax, data, base)
                 ax.set_title("H_c, grid cells, picks; circles: 5 best grasps here", fontsize=9)
