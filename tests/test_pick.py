@@ -284,7 +284,8 @@ def test_bad_poses_are_one_line_errors(demo, tmp_path, capsys, edit, message):
 
 def test_inconsistent_grasps_files_are_one_line_errors(demo, tmp_path, capsys):
     folder = demo[3]
-    copy = tmp_path / "grasps"
+    # beside the scene, at the same depth: the grasps files name their parts relatively
+    copy = folder.with_name(f"{folder.name}-{tmp_path.name}")
     shutil.copytree(folder, copy)
     doc = json.loads((copy / "hex_plate.json").read_text())
     doc["part"]["bbox_max"][0] += 1.0  # the part file "changed"

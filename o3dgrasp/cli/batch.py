@@ -165,6 +165,11 @@ def _top_view(result) -> str | None:
     return "+z" if "+z" in views else views[0]
 
 
+#: The index page's pictures are thumbnails: drawn at half the report's resolution, they
+#: cost a quarter of its time.
+INDEX_DPI = 55
+
+
 def render_part(
     result, *, picture: bool = True, report: bool = False, rrd: bool = False, rrd_grasps: int = 20
 ) -> dict:
@@ -182,7 +187,7 @@ def render_part(
     if view is not None:
         from ..figures import grasps_png
 
-        out["picture"] = grasps_png(result, result.selected, view, label_up_to=10)
+        out["picture"] = grasps_png(result, result.selected, view, label_up_to=10, dpi=INDEX_DPI)
     if report:
         from ..figures import report_pngs
 

@@ -72,13 +72,14 @@ def new_figure(width_in: float, height_in: float, *, layout: str | None = "const
     return Figure(figsize=(width_in, height_in), dpi=DPI, layout=layout)
 
 
-def png_bytes(fig) -> bytes:
-    """The figure as PNG bytes that depend on the data only (no "Software" stamp)."""
+def png_bytes(fig, *, dpi: float | None = None) -> bytes:
+    """The figure as PNG bytes that depend on the data only (no "Software" stamp), at
+    *dpi* (default the figure's own, :data:`DPI`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", metadata={"Software": None})
+    fig.savefig(buffer, format="png", metadata={"Software": None}, dpi=dpi or "figure")
     return buffer.getvalue()
 
 

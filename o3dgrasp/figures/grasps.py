@@ -167,7 +167,13 @@ def _heat(ax, display, view, *, values: np.ndarray, cmap: str, limits=None):
 
 
 def grasps_png(
-    result, gripper_result, view_name: str, *, label_up_to: int = 30, outline_up_to: int = 10
+    result,
+    gripper_result,
+    view_name: str,
+    *,
+    label_up_to: int = 30,
+    outline_up_to: int = 10,
+    dpi: float | None = None,
 ) -> bytes:
     """The part's projection with the gripper's ranked grasps in one view drawn and numbered.
 
@@ -265,7 +271,7 @@ def grasps_png(
         f"numbers: rank 1-{label_up_to} over all views"
     )
     set_title(ax, f"{stem(part.path)}: ranked grasps of {gripper_result.gripper.name}", sub)
-    return png_bytes(fig)
+    return png_bytes(fig, dpi=dpi)
 
 
 def report_pngs(result) -> dict[str, bytes]:
