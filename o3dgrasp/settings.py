@@ -13,6 +13,7 @@ from .errors import InvalidInputError
 
 __all__ = [
     "COG_MODES",
+    "DEFAULT_VIEWER_URL",
     "OVERLAP_MODES",
     "SMOOTHNESS_MODES",
     "UNITS_TO_MM",
@@ -27,6 +28,8 @@ __all__ = [
 #: Millimetres per unit of each length unit a part file may declare (``--units``).
 UNITS_TO_MM: dict[str, float] = {"mm": 1.0, "m": 1000.0, "in": 25.4}
 
+#: Where a Rerun viewer started with `rerun` listens (``--connect`` without a URL).
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 #: The six projections (paper 3.1): the ray direction's sign and axis, top view first.
 VIEW_NAMES = ("+z", "-z", "+x", "-x", "+y", "-y")
 VIEW_AXES = ("principal", "world")

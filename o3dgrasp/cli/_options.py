@@ -12,6 +12,7 @@ import argparse
 
 from ..settings import (
     COG_MODES,
+    DEFAULT_VIEWER_URL,
     OVERLAP_MODES,
     SMOOTHNESS_MODES,
     UNITS_TO_MM,
@@ -26,6 +27,8 @@ __all__ = [
     "add_mass_option",
     "add_motion_options",
     "add_projection_options",
+    "add_source_options",
+    "add_viewer_options",
     "grippers_with_motion",
     "settings_from_args",
 ]
@@ -266,4 +269,43 @@ def add_grasp_options(p: argparse.ArgumentParser) -> None:
         metavar="MM",
         help="drop grasps whose pose tolerance (the TCP offset in any direction that keeps "
         f"the pads' overlap and no collision) is below MM (default {d.min_tolerance_mm:g})",
+    )
+
+
+def _key_value(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), value.strip()
+
+
+def add_source_options(p: argparse.ArgumentParser, *, what: str) -> None:
+    """--source and --source-option: how *what* (e.g. "PART", "every part") is read."""
+    p.add_argument(
+        "--source",
+        metavar="NAME",
+        help=f"read {what} with this geometry source (default: the first that accepts the "
+        "file; 'o3dgrasp sources' lists them)",
+    )
+    p.add_argument(
+        "--source-option",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        type=_key_value,
+        help="option for the geometry source, e.g. sensor=-z for a scan (repeatable)",
+    )
+
+
+def add_viewer_options(group) -> None:
+    """--spawn and --connect: stream a recording to a live Rerun viewer."""
+    group.add_argument(
+        "--spawn", action="store_true", help="start a local Rerun viewer and stream to it"
+    )
+    group.add_argument(
+        "--connect",
+        nargs="?",
+        const=DEFAULT_VIEWER_URL,
+        metavar="URL",
+        help=f"stream to a running Rerun viewer (default URL {DEFAULT_VIEWER_URL})",
     )

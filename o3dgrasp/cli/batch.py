@@ -21,10 +21,10 @@ from ._options import (
     add_grasp_options,
     add_motion_options,
     add_projection_options,
+    add_source_options,
     grippers_with_motion,
     settings_from_args,
 )
-from .grasp import _key_value
 
 HELP = "grasps for every part of a catalogue (a folder or a manifest), on Dask"
 
@@ -84,20 +84,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                 "only this body (name or index) of each multi-body file (default: every "
                 "body, each with its own outputs <part>.<body>.json)"
             )
-    p.add_argument(
-        "--source",
-        metavar="NAME",
-        help="read every part with this geometry source (default: the first that accepts "
-        "each file)",
-    )
-    p.add_argument(
-        "--source-option",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        type=_key_value,
-        help="option for the geometry source, for every part (repeatable)",
-    )
+    add_source_options(p, what="every part")
     add_grasp_options(p)
     add_motion_options(p)
     out = p.add_argument_group("outputs besides the JSON, summary and index")

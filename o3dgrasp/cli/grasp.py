@@ -12,6 +12,8 @@ from ._options import (
     add_grasp_options,
     add_motion_options,
     add_projection_options,
+    add_source_options,
+    add_viewer_options,
     grippers_with_motion,
     settings_from_args,
 )
@@ -19,13 +21,6 @@ from ._options import (
 HELP = "generate and rank grasps on a part for one or more grippers"
 
 _log = logging.getLogger(__name__)
-
-
-def _key_value(text: str) -> tuple[str, str]:
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    return key.strip(), value.strip()
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -67,20 +62,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_projection_options(
         p, units_help="the part file's length unit (default: the unit a STEP file declares, else mm)"
     )
-    p.add_argument(
-        "--source",
-        metavar="NAME",
-        help="read PART with this geometry source (default: the first that accepts the "
-        "file; 'o3dgrasp sources' lists them)",
-    )
-    p.add_argument(
-        "--source-option",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        type=_key_value,
-        help="option for the geometry source, e.g. sensor=-z for a scan (repeatable)",
-    )
+    add_source_options(p, what="PART")
     add_grasp_options(p)
     add_motion_options(p)
     p.add_argument(
@@ -102,16 +84,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="grasps per gripper drawn in full in 3-D (axes, approach, footprint); the "
         "others are points coloured by score (default 20)",
     )
-    rec.add_argument(
-        "--spawn", action="store_true", help="start a local Rerun viewer and stream to it"
-    )
-    rec.add_argument(
-        "--connect",
-        nargs="?",
-        const="rerun+http://127.0.0.1:9876/proxy",
-        metavar="URL",
-        help="stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy)",
-    )
+    add_viewer_options(rec)
     p.add_argument(
         "--report",
         metavar="DIR",

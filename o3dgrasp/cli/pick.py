@@ -9,6 +9,7 @@ import time
 from dataclasses import fields
 
 from ..bin.model import PickSettings
+from ._options import add_viewer_options
 
 HELP = "choose, for the parts found in a filled bin, the grasps that are free right now"
 
@@ -137,16 +138,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     rec = p.add_argument_group("Rerun recording", "the scan, the parts and their grasps by verdict")
     rec.add_argument("--rrd", metavar="FILE.rrd", help="write a recording file (atomically)")
-    rec.add_argument(
-        "--spawn", action="store_true", help="start a local Rerun viewer and stream to it"
-    )
-    rec.add_argument(
-        "--connect",
-        nargs="?",
-        const="rerun+http://127.0.0.1:9876/proxy",
-        metavar="URL",
-        help="stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy)",
-    )
+    add_viewer_options(rec)
     p.set_defaults(run=run)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from ..results import TERMS, heatmap_name
+from ..settings import DEFAULT_VIEWER_URL  # noqa: F401 - the recording's own name for it
 
 if TYPE_CHECKING:
     from ..results import GripperResult

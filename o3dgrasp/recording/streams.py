@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 from ..errors import InvalidInputError, SourceError
+from ._names import DEFAULT_VIEWER_URL
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -26,7 +27,6 @@ if TYPE_CHECKING:
 __all__ = ["APPLICATION_ID", "DEFAULT_VIEWER_URL", "check_viewer_url", "open_recording"]
 
 APPLICATION_ID = "o3dgrasp"
-DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 _VIEWER_PORT = 9876
 
 
