@@ -38,6 +38,7 @@ _KINDS = {
 
 #: Kernel file systems: a rename there replaces a device node or a process's file.
 _SYSTEM_TREES = ("dev", "proc", "sys")
+_STDOUT_NAMES = ("/dev/stdout", "/dev/stderr", "/dev/fd/1", "/dev/fd/2")
 
 
 def _describe(st: os.stat_result) -> str:
@@ -111,13 +112,20 @@ class Outputs:
             raise SourceError(f"{p}: cannot be written ({_reason(exc)})") from None
         if st is not None and stat.S_ISDIR(st.st_mode):
             raise SourceError(f"{p}: is a folder, not an output file ({what})")
-        if st is not None and not stat.S_ISREG(st.st_mode):
-            stdout = os.path.realpath(p).startswith("/proc/self/fd/") or str(p) == "/dev/stdout"
-            hint = f"; write to standard output with {what} -" if stdout else ""
-            raise SourceError(f"{p}: is {_describe(st)}, not a regular file ({what}){hint}")
         real = Path(os.path.realpath(p))
-        if real.parts[1:2] and real.parts[1] in _SYSTEM_TREES:
-            raise SourceError(f"{p}: is inside /{real.parts[1]}, not a place for an output ({what})")
+        # As named and as resolved: /dev/stdout is refused whatever the output is bound to.
+        tree = next(
+            (q.parts[1] for q in (Path(os.path.abspath(p)), real) if q.parts[1:2]
+             and q.parts[1] in _SYSTEM_TREES),
+            None,
+        )
+        stdout = str(real).startswith("/proc/self/fd/") or str(p) in _STDOUT_NAMES
+        hint = f"; write to standard output with {what} -" if stdout else ""
+        if st is not None and not stat.S_ISREG(st.st_mode):
+            where = f" inside /{tree}, not a place for an output" if tree else ", not a regular file"
+            raise SourceError(f"{p}: is {_describe(st)}{where} ({what}){hint}")
+        if tree:
+            raise SourceError(f"{p}: is inside /{tree}, not a place for an output ({what}){hint}")
         self._try_folder(real.parent, p)
         # The file a symbolic link names is replaced, not the link itself.
         return real

@@ -7,8 +7,11 @@ so that last-bit noise can never change the bytes of a file.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -101,59 +104,41 @@ def _robot_keys(gripper: Gripper, scale: float) -> dict:
     }
 
 
-def result_to_dict(result: GraspResult) -> dict:
-    """The JSON document of a run (see docs/formats.md)."""
+def result_to_dict(result: GraspResult, *, max_grasps: int | None = None) -> dict:
+    """The JSON document of a run (see docs/formats.md) as Python values.
+
+    *max_grasps* keeps only the best that many grasps of each gripper (for a summary);
+    :func:`document_bytes` writes the whole document much faster than ``dumps`` of this.
+    """
+    doc = _header(result)
+    for entry, r in zip(doc["grippers"], result.grippers, strict=True):
+        grasps = r.grasps[:max_grasps]
+        entry["grasps"] = _grasp_dicts(_grasp_fields(result, r, grasps), len(grasps))
+    return doc
+
+
+def document_bytes(result: GraspResult) -> bytes:
+    """The JSON document of *result* as the bytes ``o3dgrasp grasp --out`` writes.
+
+    Equal to ``dumps(result_to_dict(result)).encode()``, but each grasp line comes from one
+    %-format of its values (:func:`_grasp_lines`), not from a dict per grasp: on 60,000
+    grasps 0.6 s instead of 4 s, and without the dicts' memory.
+    """
+    doc = _header(result)
+    lines = []
+    for entry, r in zip(doc["grippers"], result.grippers, strict=True):
+        entry["grasps"] = []
+        lines.append(_grasp_lines(_grasp_fields(result, r, r.grasps), len(r.grasps)))
+    return dumps(doc, lines=lines).encode("utf-8")
+
+
+def _header(result: GraspResult) -> dict:
+    """The document without its grasps (each gripper's ``grasps`` list empty)."""
     from . import __version__
 
     part = result.part
     scale = 1.0 / part.mm_per_unit
     lo, hi = part.bbox_mm
-    settings = result.settings
-
-    def grasp_list(r) -> list[dict]:
-        grasps = r.grasps
-        if not grasps:
-            return []
-        poses = np.array([g.object_from_tcp for g in grasps])
-        quats = quaternion_xyzw(poses[:, :3, :3])
-        poses[:, :3, 3] *= scale
-        flange, pre_grasp = _robot_poses(poses, r.gripper, scale)
-        columns = {
-            "position": poses[:, :3, 3],
-            "approach": poses[:, :3, 2],
-            "quaternion_xyzw": quats,
-            "matrix": poses,
-            "object_from_flange": flange,
-            "pre_grasp": pre_grasp,
-            **{key: _floats([getattr(g, key) for g in grasps]) for key in _GRASP_SCALARS},
-        }
-        columns = {key: _rounded(value) for key, value in columns.items()}
-        pad_overlaps = _rounded(np.array([g.pad_overlaps for g in grasps]))
-        tolerance = {
-            key: _rounded(_floats([getattr(g, key) for g in grasps]))
-            for key in ("tolerance_mm", "tolerance_deg")
-        }
-        weight = clean(result.part_weight_n)
-        symmetry = clean(r.symmetry_deg)
-        return [
-            {
-                "rank": g.rank,
-                "score": columns["score"][i],
-                "view": g.view,
-                "pixel": list(g.pixel),
-                **{key: columns[key][i] for key in columns if key != "score"},
-                "symmetry_deg": symmetry,
-                "pads": [
-                    {"overlap": o, "on": on, "sealed": sealed}
-                    for o, on, sealed in zip(pad_overlaps[i], g.pads_on, g.sealed, strict=True)
-                ],
-                "part_weight_n": weight,
-                "holds": g.holds,
-                **{key: values[i] for key, values in tolerance.items()},
-            }
-            for i, g in enumerate(grasps)
-        ]
-
     doc = {
         "version": __version__,
         "units": part.units,
@@ -168,7 +153,7 @@ def result_to_dict(result: GraspResult) -> dict:
             "mass_kg": result.part_mass_kg,
             "weight_n": result.part_weight_n,
         },
-        "settings": describe(settings),
+        "settings": describe(result.settings),
         "views": [
             {
                 "name": v.name,
@@ -192,23 +177,173 @@ def result_to_dict(result: GraspResult) -> dict:
                 "switchable": r.gripper.switchable,
                 **_robot_keys(r.gripper, scale),
                 **({"note": r.note} if r.note else {}),
-                "grasps": [],  # filled below, already JSON-ready
+                "grasps": [],
             }
             for r in result.grippers
         ],
     }
-    doc = clean(doc)
-    for entry, r in zip(doc["grippers"], result.grippers, strict=True):
-        entry["grasps"] = grasp_list(r)
-    return doc
+    return clean(doc)
 
 
-def dumps(document: dict, *, one_per_line: tuple[str, ...] = ("grasps",)) -> str:
+class _PerGrasp:
+    """One JSON value per grasp: ``values`` (JSON-ready Python values) and ``slot``, what
+    fills the grasp line's ``%r`` (``values`` themselves: ints and finite floats, whose
+    repr is their JSON text) or ``%s`` (their JSON texts)."""
+
+    __slots__ = ("format", "slot", "values")
+
+    def __init__(self, values: list, texts: list[str] | None = None) -> None:
+        self.values = values
+        self.slot = values if texts is None else texts
+        self.format = "%r" if texts is None else "%s"
+
+    @classmethod
+    def floats(cls, array: np.ndarray) -> _PerGrasp:
+        """Rounded to 1e-9 like :func:`clean`; NaN and infinities as null."""
+        a = np.round(np.asarray(array, dtype=np.float64), 9) + 0.0
+        values = a.tolist()
+        if not np.isfinite(a).all():
+            values = [v if math.isfinite(v) else None for v in values]
+        distinct = set(values)
+        if None not in distinct and 2 * len(distinct) > len(values):
+            return cls(values)
+        # Few distinct values (a flat part's rotations, a pad's full overlap): each is
+        # written once and the line takes its text (repr is most of a line's cost).
+        texts = {v: "null" if v is None else repr(v) for v in distinct}
+        return cls(values, [texts[v] for v in values])
+
+    @classmethod
+    def ints(cls, array: np.ndarray) -> _PerGrasp:
+        return cls(np.asarray(array, dtype=np.int64).tolist())
+
+    @classmethod
+    def literals(cls, values: list) -> _PerGrasp:
+        """True, False or None each."""
+        return cls(values, [_LITERALS[v] for v in values])
+
+    @classmethod
+    def strings(cls, values: list[str]) -> _PerGrasp:
+        texts = {v: json.dumps(v) for v in set(values)}
+        return cls(values, [texts[v] for v in values])
+
+
+_LITERALS = {True: "true", False: "false", None: "null"}
+
+
+def _grasp_fields(result: GraspResult, r, grasps: Sequence) -> dict:
+    """A grasp's JSON object with a :class:`_PerGrasp` for each value that differs between
+    grasps (arrays as lists of them) and JSON-ready constants for the others: the one
+    description of a grasp entry, read by :func:`_grasp_dicts` and :func:`_grasp_lines`."""
+    if not grasps:
+        return {}
+    scale = 1.0 / result.part.mm_per_unit
+    floats, literals = _PerGrasp.floats, _PerGrasp.literals
+
+    def matrix(m: np.ndarray) -> list:
+        return [[floats(m[:, i, j]) for j in range(m.shape[2])] for i in range(m.shape[1])]
+
+    def vector(v: np.ndarray) -> list:
+        return [floats(v[:, j]) for j in range(v.shape[1])]
+
+    poses = np.array([g.object_from_tcp for g in grasps])
+    quats = quaternion_xyzw(poses[:, :3, :3])
+    poses[:, :3, 3] *= scale
+    flange, pre_grasp = _robot_poses(poses, r.gripper, scale)
+    pixels = np.array([g.pixel for g in grasps], dtype=np.int64)
+    overlaps = np.array([g.pad_overlaps for g in grasps], dtype=np.float64)
+    scalar = {key: floats(_floats([getattr(g, key) for g in grasps])) for key in _GRASP_SCALARS}
+    return {
+        "rank": _PerGrasp.ints(np.array([g.rank for g in grasps])),
+        "score": scalar.pop("score"),
+        "view": _PerGrasp.strings([g.view for g in grasps]),
+        "pixel": [_PerGrasp.ints(pixels[:, 0]), _PerGrasp.ints(pixels[:, 1])],
+        "position": vector(poses[:, :3, 3]),
+        "approach": vector(poses[:, :3, 2]),
+        "quaternion_xyzw": vector(quats),
+        "matrix": matrix(poses),
+        "object_from_flange": matrix(flange),
+        "pre_grasp": matrix(pre_grasp),
+        **scalar,
+        "symmetry_deg": clean(r.symmetry_deg),
+        "pads": [
+            {
+                "overlap": floats(overlaps[:, p]),
+                "on": literals([g.pads_on[p] for g in grasps]),
+                "sealed": literals([g.sealed[p] for g in grasps]),
+            }
+            for p in range(overlaps.shape[1])
+        ],
+        "part_weight_n": clean(result.part_weight_n),
+        "holds": literals([g.holds for g in grasps]),
+        **{
+            key: floats(_floats([getattr(g, key) for g in grasps]))
+            for key in ("tolerance_mm", "tolerance_deg")
+        },
+    }
+
+
+def _grasp_dicts(fields: dict, n: int) -> list[dict]:
+    """The grasp entries as dicts (the reference for :func:`_grasp_lines`)."""
+
+    def value(node, i: int):
+        if isinstance(node, dict):
+            return {k: value(v, i) for k, v in node.items()}
+        if isinstance(node, list):
+            return [value(v, i) for v in node]
+        return node.values[i] if isinstance(node, _PerGrasp) else node
+
+    with _gc_paused():
+        return [value(fields, i) for i in range(n)]
+
+
+def _grasp_lines(fields: dict, n: int) -> list[str]:
+    """The grasp entries as JSON lines, as ``json.dumps`` writes their dicts."""
+    if not n:
+        return []
+    slots: list[list] = []
+
+    def template(node) -> str:
+        if isinstance(node, dict):
+            items = (f"{json.dumps(k)}: {template(v)}" for k, v in node.items())
+            return "{" + ", ".join(items) + "}"
+        if isinstance(node, list):
+            return "[" + ", ".join(template(v) for v in node) + "]"
+        if isinstance(node, _PerGrasp):
+            slots.append(node.slot)
+            return node.format
+        return json.dumps(node).replace("%", "%%")
+
+    line = template(fields)
+    with _gc_paused():  # tuples of floats only: nothing for the collector to find
+        return [line % values for values in zip(*slots, strict=True)]
+
+
+@contextlib.contextmanager
+def _gc_paused():
+    """The cyclic garbage collector off while millions of acyclic values are made (it
+    would walk them all, again and again, for nothing: 3x the time on big documents)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def dumps(
+    document: dict,
+    *,
+    one_per_line: tuple[str, ...] = ("grasps",),
+    lines: Sequence[list[str]] | None = None,
+) -> str:
     """JSON text: indented, except that each entry of a ``grasps`` list sits on one line.
 
     One grasp per line keeps files of thousands of grasps readable and diffable, and lets
     the C encoder do the bulk of the work (Python's indenting encoder is ~10x slower).
     *one_per_line* names the lists written that way (a picks document's ``free``).
+    *lines*, if given, are those lists' entries already as JSON lines, in document order
+    (the lists themselves are then empty).
     """
     lists: list[list] = []
 
@@ -223,21 +358,18 @@ def dumps(document: dict, *, one_per_line: tuple[str, ...] = ("grasps",)) -> str
         return value
 
     text = json.dumps(mark(document), indent=1)
-    for i, grasps in enumerate(lists):
-        lines = ",\n".join(json.dumps(g) for g in grasps)
+    if lines is None:
+        lines = [[json.dumps(g) for g in entries] for entries in lists]
+    for i, entries in enumerate(lines):
+        body = ",\n".join(entries)
         # json.dumps writes the placeholder's NUL as \u0000, which real text never contains
-        text = text.replace(f'"\\u0000grasps{i}"', f"[\n{lines}\n]" if grasps else "[]", 1)
+        text = text.replace(f'"\\u0000grasps{i}"', f"[\n{body}\n]" if entries else "[]", 1)
     return text + "\n"
 
 
 def _placeholder(lists: list[list], grasps: list) -> str:
     lists.append(grasps)
     return f"\u0000grasps{len(lists) - 1}"
-
-
-def document_bytes(result: GraspResult) -> bytes:
-    """The JSON document of *result* as the bytes ``o3dgrasp grasp --out`` writes."""
-    return dumps(result_to_dict(result)).encode("utf-8")
 
 
 def picks_to_dict(result: PickResult) -> dict:

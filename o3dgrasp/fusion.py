@@ -21,7 +21,7 @@ from .errors import InvalidInputError
 from .gripper import AnglePlan, Gripper
 from .part import Part
 from .projection import View
-from .results import TERMS, GoodAnchors, Normalised, ViewHeatmaps
+from .results import TERMS, GoodAnchors, ViewHeatmaps
 from .settings import Settings, Weights
 
 __all__ = [
@@ -32,6 +32,7 @@ __all__ = [
     "normalise",
     "term_maxima",
     "view_pixels_that_fit",
+    "view_spectra",
 ]
 
 # The memory model of a run, in bytes per pixel of its largest view, measured on panels
@@ -122,6 +123,25 @@ class AngleMaps:
 _FLAT_MM = 1e-5
 
 
+def _height_range_mm(view: View) -> float:
+    heights = view.height_mm[view.mask]
+    return float(np.ptp(heights)) if heights.size else 0.0
+
+
+def view_spectra(
+    view: View, grippers: Sequence[Gripper], settings: Settings
+) -> hm.PartSpectra:
+    """The view's spectra, large enough for every gripper at every angle; the plane
+    moments' only where a plane fit is needed (a view that is not flat)."""
+    largest = 2 * max(g.kernel_half_size(settings.pixel_size_mm) for g in grippers) + 1
+    return hm.part_spectra(
+        view.mask,
+        view.height_mm,
+        max_kernel_shape=(largest, largest),
+        moments=settings.smoothness_mode == "plane" and _height_range_mm(view) > _FLAT_MM,
+    )
+
+
 def angle_maps(
     part: Part,
     view: View,
@@ -141,8 +161,7 @@ def angle_maps(
                 f"large at {px:g} mm pixels for the exact plane fit of the smoothness map: use "
                 f"--pixel-size {coarser:g} or more (or --smoothness paper)"
             )
-    heights = view.height_mm[view.mask]
-    height_range = float(np.ptp(heights)) if heights.size else 0.0
+    height_range = _height_range_mm(view)
     # Where all material under the footprint lies within the compliance of the anchor (all
     # of a view whose heights span less), the FFT counts are the contact counts already.
     stepped_view = settings.overlap_mode == "contact" and height_range > gripper.compliance_mm
@@ -159,9 +178,7 @@ def angle_maps(
     for a, (pads, footprint) in enumerate(zip(plan.pad_footprints, plan.footprints, strict=True)):
         if gripper.switchable:
             # Per-pad counts; only pads with enough of their area on material are on.
-            counts = np.rint(
-                hm.correlate_spectrum(spectra.mask_f, pads.astype(np.float64), spectra)
-            )
+            counts = hm.correlate_counts(pads, spectra)
             if stepped_view:
                 _contact_counts(
                     counts, view, pads, compliance_mm=gripper.compliance_mm, bands=bands,
@@ -251,10 +268,11 @@ class _Bands:
     levels: np.ndarray
     spectra: list[np.ndarray] | None
 
+    def mask(self, view: View, band: int) -> np.ndarray:
+        return view.mask & (self.index == band)
+
 
 def _height_bands(view: View, spectra: hm.PartSpectra, *, compliance_mm: float) -> _Bands:
-    import scipy.fft
-
     # Narrower than the compliance by a hair, so that two heights of one band are always
     # closer than the compliance, float rounding included.
     width = compliance_mm * (1.0 - 1e-6)
@@ -263,9 +281,10 @@ def _height_bands(view: View, spectra: hm.PartSpectra, *, compliance_mm: float) 
     levels = np.unique(index[view.mask])
     if len(levels) > _MAX_BANDS:
         return _Bands(index, levels, None)
-    masks = np.stack([view.mask & (index == b) for b in levels]).astype(np.float64)
-    band_f = scipy.fft.rfft2(masks, s=spectra.fft_shape, axes=(-2, -1))
-    return _Bands(index, levels, list(band_f))
+    bands = _Bands(index, levels, None)
+    return _Bands(
+        index, levels, [hm.count_spectrum(bands.mask(view, b), spectra) for b in levels]
+    )
 
 
 def _contact_counts(
@@ -300,10 +319,9 @@ def _contact_counts(
         direct = mask & (high - low > compliance_mm) & (counts.sum(axis=0) > 0)
     else:
         direct = np.zeros(mask.shape, bool)
-        kernels = pads.astype(np.float64)
         for b, band_f in zip(bands.levels, bands.spectra, strict=True):
-            in_band = np.rint(hm.correlate_spectrum(band_f, kernels, spectra))
-            here = mask & (bands.index == b)
+            here = bands.mask(view, b)
+            in_band = hm.correlate_counts(pads, spectra, image=here, image_f=band_f)
             counts[:, here] = in_band[:, here]
             # anchors one band away also see this band's material: decided directly
             beside = mask & (np.abs(bands.index - b) == 1)
@@ -359,9 +377,9 @@ def fuse(
     """Normalise (eq. 4 over all *views* and angles), combine into H_c, keep the best angle.
 
     Each pixel keeps the angle with the highest H_c among its candidate angles (the first
-    on ties); every map then holds its value at that angle, as float32.  The angles are
-    visited one at a time, keeping the running best: memory grows with the view, not
-    with the number of angles.
+    on ties; a pixel with none keeps the first angle); the stored maps are gathered at
+    that angle, as float32.  The angles are visited one at a time, keeping the running
+    best: memory grows with the view, not with the number of angles.
     """
     maxima = term_maxima(maps)
     w = weights.as_dict()
@@ -371,73 +389,45 @@ def fuse(
         best = np.zeros(shape, np.int64)
         best_value = np.full(shape, -np.inf)
         candidates = np.zeros(shape, bool)
-        kept = {name: np.zeros(shape, np.float32) for name in _KEPT}
         cog = normalise(m.H_cog, maxima["cog"])
         for a in range(m.angles):
-            raw = {t: m.raw(t, a) for t in ("og", "ow", "s")}
-            normalised = {t: normalise(raw[t], maxima[t]) for t in ("og", "ow", "s")}
-            normalised["cog"] = cog
-            combined = sum(w[t] * normalised[t] for t in TERMS)
+            combined = _combined(m, a, cog, maxima=maxima, weights=w)
+            if a == 0:
+                first = combined
             can = m.candidates(a)
             value = np.where(can, combined, -np.inf)
-            better = value > best_value if a else np.ones(shape, bool)
+            better = value > best_value
             best[better] = a
-            best_value = np.where(better, value, best_value)
+            np.copyto(best_value, value, where=better)
             candidates |= can
-            for name, values in (
-                ("H_o", m.H_o[a]),
-                ("H_og", raw["og"]),
-                ("H_ow", raw["ow"]),
-                ("roughness_mm", m.roughness_mm[a]),
-                ("H_s", raw["s"]),
-                ("og", normalised["og"]),
-                ("ow", normalised["ow"]),
-                ("s", normalised["s"]),
-                ("H_c", combined),
-            ):
-                kept[name][better] = values[better]
         best[~candidates] = 0
-        # pixels with no candidate angle keep the first angle's values
-        for name, values in _first_angle(m, maxima, w).items():
-            kept[name][~candidates] = values[~candidates]
+        at_best = best[None]
         out.append(
             ViewHeatmaps(
                 view=view.name,
-                angle_deg=np.asarray(plan.angles_deg, np.float32)[best],
                 angle_index=best.astype(np.int16),
-                H_o=kept["H_o"],
-                H_og=kept["H_og"],
-                H_ow=kept["H_ow"],
+                H_o=np.take_along_axis(m.H_o, at_best, axis=0)[0],
                 H_cog=m.H_cog.astype(np.float32),
-                roughness_mm=kept["roughness_mm"],
-                H_s=kept["H_s"],
-                collision=np.take_along_axis(m.collision, best[None], axis=0)[0],
+                roughness_mm=np.take_along_axis(m.roughness_mm, at_best, axis=0)[0],
+                collision=np.take_along_axis(m.collision, at_best, axis=0)[0],
                 candidates=candidates,
-                normalised=Normalised(
-                    og=kept["og"], ow=kept["ow"], cog=cog.astype(np.float32), s=kept["s"]
-                ),
-                H_c=kept["H_c"],
+                cog_normalised=cog.astype(np.float32),
+                H_c=np.where(candidates, best_value, first).astype(np.float32),
+                angles_deg=np.asarray(plan.angles_deg, np.float64),
+                footprint_pixels=m.footprint_pixels,
+                valid_pixels=m.valid_pixels,
+                compliance_mm=m.compliance_mm,
+                maxima=maxima,
                 good_anchors=m.good,
             )
         )
     return tuple(out)
 
 
-_KEPT = ("H_o", "H_og", "H_ow", "roughness_mm", "H_s", "og", "ow", "s", "H_c")
-
-
-def _first_angle(m: AngleMaps, maxima: dict[str, float], w: dict[str, float]) -> dict:
-    raw = {t: m.raw(t, 0) for t in ("og", "ow", "s")}
-    normalised = {t: normalise(raw[t], maxima[t]) for t in ("og", "ow", "s")}
-    normalised["cog"] = normalise(m.H_cog, maxima["cog"])
-    return {
-        "H_o": m.H_o[0],
-        "H_og": raw["og"],
-        "H_ow": raw["ow"],
-        "roughness_mm": m.roughness_mm[0],
-        "H_s": raw["s"],
-        "og": normalised["og"],
-        "ow": normalised["ow"],
-        "s": normalised["s"],
-        "H_c": sum(w[t] * normalised[t] for t in TERMS),
-    }
+def _combined(
+    m: AngleMaps, angle: int, cog: np.ndarray, *, maxima: dict, weights: dict
+) -> np.ndarray:
+    """H_c (eq. 4) at one angle, float64: the weighted sum of the normalised terms."""
+    normalised = {t: normalise(m.raw(t, angle), maxima[t]) for t in ("og", "ow", "s")}
+    normalised["cog"] = cog
+    return sum(weights[t] * normalised[t] for t in TERMS)

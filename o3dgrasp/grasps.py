@@ -8,6 +8,9 @@ filter; :func:`ranked_grasps` poses the kept picks, attaches their holding
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -298,38 +301,49 @@ def ranked_grasps(
     if settings.min_tolerance_mm > 0:  # NaN (not computed) is never below it
         order = order[~(tol_mm[order] < settings.min_tolerance_mm)]
     order = order[: settings.max_grasps]
-    footprint_px = plan.footprint_pixels
-    valid = [v.valid_pixels for v in views]
-    sealed = held.sealed
-    grasps = []
-    for rank, k in enumerate(order.tolist(), start=1):
-        m, r, c = maps[view_of[k]], int(rows[k]), int(cols[k])
-        grasps.append(
-            Grasp(
-                rank=rank,
-                score=float(scores[k]),
-                view=m.view,
-                pixel=(r, c),
-                object_from_tcp=poses[k],
-                # from the exact counts, not the float32 maps
-                overlap_gripper=float(m.H_o[r, c]) / int(footprint_px[angle_index[k]]),
-                overlap_workpiece=float(m.H_o[r, c]) / valid[view_of[k]],
-                cog=float(m.normalised.cog[r, c]),
-                smoothness=float(m.normalised.s[r, c]),
-                roughness_mm=float(m.roughness_mm[r, c]),
-                angle_deg=float(plan.angles_deg[angle_index[k]]),
-                pad_overlaps=tuple(held.pad_fractions[k].tolist()),
-                pads_on=tuple(held.pads_on[k].tolist()),
-                sealed=(tuple(sealed[k].tolist()) if sealed is not None else (None,) * n_pads),
-                holding_force_n=float(held.force_n[k]),
-                safety_factor=_known(held.safety[k]),
-                peel_safety=_known(held.peel_safety[k]),
-                holds=None if held.holds[k] == HOLDS_UNKNOWN else bool(held.holds[k]),
-                tolerance_mm=_known(tol_mm[k]),
-                tolerance_deg=_known(tol_deg[k]),
-            )
-        )
-    return tuple(grasps)
+    # Every value of every grasp gathered by array, then one Grasp per grasp from lists.
+    k, views_k = order, view_of[order]
+    r_k, c_k, a_k = rows[k], cols[k], angle_index[k]
+    h_o, cog, smooth, rough = (np.zeros(len(k)) for _ in range(4))
+    for i, m in enumerate(maps):
+        at = views_k == i
+        r, c = r_k[at], c_k[at]
+        h_o[at], rough[at] = m.H_o[r, c], m.roughness_mm[r, c]
+        cog[at], smooth[at] = m.normalised.cog[r, c], m.normalised.s[r, c]
+    valid = np.array([v.valid_pixels for v in views], dtype=np.float64)
+    sealed = (
+        map(tuple, held.sealed[k].tolist())
+        if held.sealed is not None
+        else [(None,) * n_pads] * len(k)
+    )
+    holds = [None if h == HOLDS_UNKNOWN else bool(h) for h in held.holds[k].tolist()]
+    names = [m.view for m in maps]
+    columns = zip(
+        range(1, len(k) + 1),
+        scores[k].tolist(),
+        (names[i] for i in views_k.tolist()),
+        zip(r_k.tolist(), c_k.tolist()),
+        poses[k],
+        # from the exact counts, not the float32 maps
+        (h_o / plan.footprint_pixels[a_k]).tolist(),
+        (h_o / valid[views_k]).tolist(),
+        cog.tolist(),
+        smooth.tolist(),
+        rough.tolist(),
+        np.asarray(plan.angles_deg, dtype=np.float64)[a_k].tolist(),
+        map(tuple, held.pad_fractions[k].tolist()),
+        map(tuple, held.pads_on[k].tolist()),
+        sealed,
+        held.force_n[k].tolist(),
+        _known(held.safety[k]),
+        _known(held.peel_safety[k]),
+        holds,
+        _known(tol_mm[k]),
+        _known(tol_deg[k]),
+        strict=True,
+    )
+    with _gc_paused():
+        return tuple(Grasp(*values) for values in columns)
 
 
 def _empty_contact(n: int, n_pads: int) -> Contact:
@@ -341,6 +355,19 @@ def _empty_contact(n: int, n_pads: int) -> Contact:
     )
 
 
-def _known(value: float) -> float | None:
-    """A safety factor as the result states it: None where the mass is unknown (NaN)."""
-    return None if np.isnan(value) else float(value)
+def _known(values: np.ndarray) -> list[float | None]:
+    """Safety factors as the result states them: None where the mass is unknown (NaN)."""
+    return [None if math.isnan(v) else v for v in np.asarray(values, dtype=np.float64).tolist()]
+
+
+@contextlib.contextmanager
+def _gc_paused():
+    """The cyclic garbage collector off while tens of thousands of grasps are made: they
+    hold no cycles, and it would walk them all, again and again (half the time)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()

@@ -21,27 +21,38 @@ pixel: it describes the gripper placed with its tool centre point on that pixel.
 with ``img = 0`` outside the image and ``out`` the same shape as ``img``: the convention of
 ``cv2.filter2D`` and ``cv2.dilate`` (no kernel flip).
 
-Sums over the footprint are computed by FFT correlation.  The part's spectra
-(:func:`part_spectra`) are computed once per view and reused for every footprint.
+Sums over the footprint are computed by FFT correlation (:mod:`~o3dgrasp.spectra`, whose
+names this module also offers): the part's spectra (:func:`part_spectra`) are computed once
+per view and reused for every footprint.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import scipy.fft
 
 from . import _checks
 from .errors import InvalidInputError
+from .spectra import (
+    PartSpectra,
+    _check_view,
+    _inverse_crop,
+    _kernel_spectra,
+    correlate_counts,
+    correlate_spectrum,
+    count_spectrum,
+    part_spectra,
+)
 
 __all__ = [
     "PartSpectra",
     "cog_heatmap",
     "collision_mask",
+    "correlate_counts",
     "correlate_spectrum",
+    "count_spectrum",
     "overlap_counts",
     "paper_roughness",
     "part_spectra",
@@ -50,60 +61,14 @@ __all__ = [
     "smoothness_score",
 ]
 
-# Worker threads for scipy.fft; -1 means all cores (the FFTs are the bulk of the work here).
-_FFT_WORKERS = -1
-
 # Heights closer than this count as equal in collision_mask: float32 rounding of heights of a
 # few hundred mm is ~1e-5 mm, so a flat surface must never collide with itself.
 _COLLISION_TOL_MM = 1e-4
 
 
-@dataclass(frozen=True, slots=True)
-class PartSpectra:
-    """rfft2 of one view's image channels, computed once and reused for every footprint.
-
-    Build with :func:`part_spectra`; the spectra are zero-padded to ``fft_shape`` so that a
-    correlation with any kernel up to ``max_kernel_shape`` has no wrap-around.
-
-    Attributes
-    ----------
-    shape : tuple[int, int]
-        ``(H, W)`` of the view.
-    fft_shape : tuple[int, int]
-        Padded FFT size ``(P, Q)``, ``P >= H + kh_max - 1``, ``Q >= W + kw_max - 1``.
-    max_kernel_shape : tuple[int, int]
-        ``(kh_max, kw_max)``, the largest kernel these spectra can be correlated with.
-    z0_mm : float
-        Reference height subtracted from the heights before the transforms (mean height over
-        the mask, 0 if the mask is empty); it keeps the moment sums well conditioned.
-    mask_f : (P, Q // 2 + 1) complex128
-        rfft2 of the mask as float64.
-    z_f : (P, Q // 2 + 1) complex128
-        rfft2 of ``(height - z0_mm) * mask`` (0 outside the mask).
-    z2_f : (P, Q // 2 + 1) complex128
-        rfft2 of ``(height - z0_mm)**2 * mask``.
-    """
-
-    shape: tuple[int, int]
-    fft_shape: tuple[int, int]
-    max_kernel_shape: tuple[int, int]
-    z0_mm: float
-    mask_f: np.ndarray
-    z_f: np.ndarray
-    z2_f: np.ndarray
-
-
 # --------------------------------------------------------------------------------------------
 # Validation helpers
 # --------------------------------------------------------------------------------------------
-
-
-def _check_view(mask: np.ndarray, height_mm: np.ndarray | None = None) -> np.ndarray:
-    """Return ``mask`` as a 2-D bool array; check ``height_mm`` has its shape."""
-    mask = _checks.array_2d("mask", mask)
-    if height_mm is not None:
-        _checks.array_2d("height_mm", height_mm, shape=mask.shape)
-    return mask.astype(bool, copy=False)
 
 
 def _check_footprint(footprint: np.ndarray) -> np.ndarray:
@@ -119,141 +84,6 @@ def _check_footprint(footprint: np.ndarray) -> np.ndarray:
 
 def _check_pixel_size(pixel_size_mm: float) -> float:
     return _checks.positive("pixel_size_mm", pixel_size_mm)
-
-
-# --------------------------------------------------------------------------------------------
-# FFT correlation
-# --------------------------------------------------------------------------------------------
-
-
-def part_spectra(
-    mask: np.ndarray, height_mm: np.ndarray, *, max_kernel_shape: tuple[int, int]
-) -> PartSpectra:
-    """Transform one view's mask and heights for fast correlation with footprints.
-
-    Parameters
-    ----------
-    mask : (H, W) bool
-        True where the part is.
-    height_mm : (H, W) float32
-        Surface height towards the viewer (mm); only values under ``mask`` are read, and
-        those must be finite.
-    max_kernel_shape : tuple[int, int]
-        ``(kh_max, kw_max)``, odd and positive: the largest footprint that will be used.
-
-    Returns
-    -------
-    PartSpectra
-        The spectra, padded to ``next_fast_len(H + kh_max - 1) x next_fast_len(W + kw_max - 1)``.
-
-    Raises
-    ------
-    ValueError
-        (:class:`~o3dgrasp.errors.InvalidInputError`) on mismatched or non-2-D shapes, a
-        ``max_kernel_shape`` that is not two odd positive integers, or non-finite heights
-        under the mask.
-    """
-    mask = _check_view(mask, height_mm)
-    try:
-        kh_max, kw_max = (int(v) for v in max_kernel_shape)
-    except (TypeError, ValueError):
-        raise InvalidInputError(
-            f"max_kernel_shape must be two integers, got {max_kernel_shape!r}"
-        ) from None
-    if kh_max < 1 or kw_max < 1 or kh_max % 2 == 0 or kw_max % 2 == 0:
-        raise InvalidInputError(
-            f"max_kernel_shape must be two odd positive integers, got {max_kernel_shape!r}"
-        )
-    h, w = mask.shape
-    fft_shape = (
-        scipy.fft.next_fast_len(h + kh_max - 1, real=True),
-        scipy.fft.next_fast_len(w + kw_max - 1, real=True),
-    )
-
-    z = np.asarray(height_mm, dtype=np.float64)[mask]
-    if not np.all(np.isfinite(z)):
-        raise InvalidInputError("height_mm must be finite wherever mask is True")
-    z0_mm = float(z.mean()) if z.size else 0.0
-    dz = np.zeros((h, w), dtype=np.float64)
-    dz[mask] = z - z0_mm
-
-    channels = np.stack([mask.astype(np.float64), dz, dz * dz])
-    spectra = scipy.fft.rfft2(channels, s=fft_shape, axes=(-2, -1), workers=_FFT_WORKERS)
-    return PartSpectra(
-        shape=(h, w),
-        fft_shape=fft_shape,
-        max_kernel_shape=(kh_max, kw_max),
-        z0_mm=z0_mm,
-        mask_f=spectra[0],
-        z_f=spectra[1],
-        z2_f=spectra[2],
-    )
-
-
-def _kernel_spectra(kernels: np.ndarray, spectra: PartSpectra) -> np.ndarray:
-    """rfft2 of the flipped kernels ``(n, kh, kw)`` at ``spectra.fft_shape``: ``(n, P, Q//2+1)``."""
-    # Correlation is convolution with the flipped kernel; the full linear convolution is then
-    # cropped by (kh//2, kw//2) to put the anchor in place (see _inverse_crop).
-    flipped = np.ascontiguousarray(kernels[:, ::-1, ::-1], dtype=np.float64)
-    return scipy.fft.rfft2(flipped, s=spectra.fft_shape, axes=(-2, -1), workers=_FFT_WORKERS)
-
-
-def _inverse_crop(
-    products: np.ndarray, spectra: PartSpectra, kernel_shape: tuple[int, int]
-) -> np.ndarray:
-    """irfft2 of ``(n, P, Q//2+1)`` products, cropped to the ``(n, H, W)`` correlations."""
-    full = scipy.fft.irfft2(products, s=spectra.fft_shape, axes=(-2, -1), workers=_FFT_WORKERS)
-    h, w = spectra.shape
-    a, b = kernel_shape[0] // 2, kernel_shape[1] // 2
-    return full[..., a : a + h, b : b + w]
-
-
-def _check_kernels(kernels: np.ndarray, spectra: PartSpectra) -> np.ndarray:
-    kernels = np.asarray(kernels, dtype=np.float64)
-    if kernels.ndim not in (2, 3):
-        raise InvalidInputError(
-            f"kernels must have shape (kh, kw) or (n, kh, kw), got {kernels.shape}"
-        )
-    kh, kw = kernels.shape[-2:]
-    kh_max, kw_max = spectra.max_kernel_shape
-    if kh % 2 == 0 or kw % 2 == 0 or kh > kh_max or kw > kw_max:
-        raise InvalidInputError(
-            f"kernel shape {(kh, kw)} must be odd and at most max_kernel_shape "
-            f"{spectra.max_kernel_shape}"
-        )
-    return kernels
-
-
-def correlate_spectrum(
-    image_f: np.ndarray, kernels: np.ndarray, spectra: PartSpectra
-) -> np.ndarray:
-    """Correlate one transformed image channel with one kernel or a batch of kernels.
-
-    Parameters
-    ----------
-    image_f : (P, Q // 2 + 1) complex128
-        One of ``spectra.mask_f``, ``spectra.z_f``, ``spectra.z2_f``.
-    kernels : (kh, kw) or (n, kh, kw) float
-        Kernels with odd sides no larger than ``spectra.max_kernel_shape``.
-    spectra : PartSpectra
-        The spectra ``image_f`` came from (for the shapes).
-
-    Returns
-    -------
-    (H, W) or (n, H, W) float64
-        ``out[..., r, c] = sum_ij img[r + i - kh//2, c + j - kw//2] * k[..., i, j]`` with the
-        image zero outside its bounds; FFT round-off is ~1e-12 relative to the largest terms.
-    """
-    image_f = np.asarray(image_f)
-    expected = (spectra.fft_shape[0], spectra.fft_shape[1] // 2 + 1)
-    if image_f.shape != expected:
-        raise InvalidInputError(f"image_f has shape {image_f.shape}, expected {expected}")
-    kernels = _check_kernels(kernels, spectra)
-    single = kernels.ndim == 2
-    stack = kernels[None] if single else kernels
-    out = _inverse_crop(image_f * _kernel_spectra(stack, spectra), spectra, stack.shape[-2:])
-    # Copy out of the padded buffer so the caller does not keep the whole (n, P, Q) alive.
-    return np.ascontiguousarray(out[0] if single else out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -283,13 +113,11 @@ def overlap_counts(spectra: PartSpectra, footprint: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    (H, W) float64
-        Exact non-negative integers (the FFT result rounded).
+    (H, W) float32
+        Exact non-negative integers (:func:`correlate_counts`).
     """
     footprint = _check_footprint_for(spectra, footprint)
-    counts = correlate_spectrum(spectra.mask_f, footprint.astype(np.float64), spectra)
-    # The true values are integers; FFT round-off is far below 0.5, so rounding makes them exact.
-    return np.maximum(np.rint(counts), 0.0)
+    return correlate_counts(footprint.astype(np.float32), spectra)
 
 
 def _check_moment_range(kernels: np.ndarray) -> None:
@@ -388,6 +216,8 @@ def plane_residual_rms(
     """
     _check_pixel_size(pixel_size_mm)
     footprint = _check_footprint_for(spectra, footprint)
+    if spectra.mask_f is None:
+        raise InvalidInputError("plane_residual_rms needs spectra built with moments=True")
     kh, kw = footprint.shape
     g = footprint.astype(np.float64)
     # Integer offsets in pixels (see pixel_size_mm above): the mask moments become integers.

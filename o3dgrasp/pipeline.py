@@ -14,8 +14,7 @@ import math
 import time
 from collections.abc import Sequence
 
-from . import heatmaps as hm
-from .fusion import angle_maps, fuse, view_pixels_that_fit
+from .fusion import angle_maps, fuse, view_pixels_that_fit, view_spectra
 from .grasps import cell_picks, ranked_grasps
 from .gripper import AnglePlan, Gripper, angle_plan
 from .holding import Load, part_load
@@ -90,19 +89,17 @@ def generate_grasps(
     timings["raycast"] = t1 - t0
 
     kept = [v for v in views if v.kept]
-    # The part's spectra are computed once per view, large enough for every gripper at
-    # every angle, and reused: each footprint then costs one kernel transform, one
-    # product and one inverse transform per map.
-    largest = 2 * max(g.kernel_half_size(settings.pixel_size_mm) for g in grippers) + 1
-    spectra = [
-        hm.part_spectra(v.mask, v.height_mm, max_kernel_shape=(largest, largest)) for v in kept
-    ]
+    # The part's spectra are computed once per view and reused: each footprint then costs
+    # one kernel transform, one product and one inverse transform per map.
+    spectra = [view_spectra(v, grippers, settings) for v in kept]
     heat = []
     for gripper, plan in zip(grippers, plans, strict=True):
         maps = [
             angle_maps(part, v, s, gripper=gripper, plan=plan, settings=settings)
             for v, s in zip(kept, spectra, strict=True)
         ]
+        if gripper is grippers[-1]:
+            spectra.clear()  # not needed for the last fusion: its memory is free for it
         score = selection_score(maps, settings.weights)
         heat.append((fuse(kept, maps, plan=plan, weights=settings.weights), score))
     t2 = time.perf_counter()

@@ -46,14 +46,33 @@ def heatmap_name(term: str) -> str:
     return f"H_{term}"
 
 
-@dataclass(frozen=True, slots=True)
 class Normalised:
-    """The normalised heatmaps H~ of eq. 4, each (H, W) float32 in [0, 1], keyed by term."""
+    """The normalised heatmaps H~ of eq. 4, each (H, W) float32 in [0, 1], keyed by term.
 
-    og: np.ndarray
-    ow: np.ndarray
-    cog: np.ndarray
-    s: np.ndarray
+    A view of one :class:`ViewHeatmaps`: H~_og, H~_ow and H~_s are derived from it when
+    asked for (one pass over the view each), H~_cog is stored there.
+    """
+
+    __slots__ = ("_maps",)
+
+    def __init__(self, maps: ViewHeatmaps) -> None:
+        self._maps = maps
+
+    @property
+    def og(self) -> np.ndarray:
+        return self._maps._scaled(self._maps._over_footprint(), "og")
+
+    @property
+    def ow(self) -> np.ndarray:
+        return self._maps._scaled(self._maps._over_view(), "ow")
+
+    @property
+    def cog(self) -> np.ndarray:
+        return self._maps.cog_normalised
+
+    @property
+    def s(self) -> np.ndarray:
+        return self._maps._scaled(self._maps._smoothness(), "s")
 
     def __getitem__(self, term: str) -> np.ndarray:
         if term not in TERMS:
@@ -97,14 +116,20 @@ class ViewHeatmaps:
 
     The footprint is evaluated at every angle of one symmetry period; each pixel keeps the
     angle with the highest H_c among those without collision (``angle_deg``/``angle_index``)
-    and every map holds its value at that angle.
+    and every map holds its value at that angle.  The maps that follow from others by a
+    division (H_og, H_ow, H_s and the normalised H~) are derived when asked for, exactly
+    as the fusion computed them; the others are stored.
 
     Attributes
     ----------
+    angle_index : (H, W) int16
+        Each pixel's angle, an index into ``angles_deg``; ``angle_deg`` (H, W) float32 is
+        the angle itself.
     H_o : (H, W) float32
-        Overlap in pixels (switched-on pads only, for a switchable gripper).
+        Overlap in pixels (switched-on pads only, for a switchable gripper): exact counts.
     H_og, H_ow : (H, W) float32
-        H_o over the footprint's pixels and over the view's valid pixels.
+        H_o over the footprint's pixels (at the pixel's angle) and over the view's valid
+        pixels.
     H_cog : (H, W) float32
         Eq. 3 in mm: the largest distance to the centre of gravity minus the distance.
     roughness_mm : (H, W) float32
@@ -116,33 +141,81 @@ class ViewHeatmaps:
         and, at some angle, no collision and material under the footprint).
     normalised : Normalised
         H~_og, H~_ow, H~_cog, H~_s: each divided by its maximum over the part pixels of
-        all kept views and angles (H~_s = H_s).
+        all kept views and angles (``maxima``; H~_s = H_s).
     H_c : (H, W) float32
         The combined heatmap, eq. 4.
     good_anchors : GoodAnchors or None
         Per angle, where a grasp keeps its overlap threshold (for the pose tolerance).
+    angles_deg, footprint_pixels : (A,) float
+        The plan's angles and the footprint's pixels at each.
+    valid_pixels : int
+        The view's part pixels.
+    compliance_mm : float
+        The gripper's compliance (H_s is 0 at this roughness).
+    maxima : dict
+        Each eq. 4 term's maximum (``og``, ``ow``, ``cog``, ``s``).
     """
 
     view: str
-    angle_deg: np.ndarray
     angle_index: np.ndarray
     H_o: np.ndarray
-    H_og: np.ndarray
-    H_ow: np.ndarray
     H_cog: np.ndarray
     roughness_mm: np.ndarray
-    H_s: np.ndarray
     collision: np.ndarray
     candidates: np.ndarray
-    normalised: Normalised
+    cog_normalised: np.ndarray
     H_c: np.ndarray
+    angles_deg: np.ndarray
+    footprint_pixels: np.ndarray
+    valid_pixels: int
+    compliance_mm: float
+    maxima: dict
     good_anchors: GoodAnchors | None = None
+
+    @property
+    def angle_deg(self) -> np.ndarray:
+        return np.asarray(self.angles_deg, np.float32)[self.angle_index]
+
+    @property
+    def H_og(self) -> np.ndarray:
+        return self._over_footprint().astype(np.float32)
+
+    @property
+    def H_ow(self) -> np.ndarray:
+        return self._over_view().astype(np.float32)
+
+    @property
+    def H_s(self) -> np.ndarray:
+        return self._smoothness().astype(np.float32)
+
+    @property
+    def normalised(self) -> Normalised:
+        return Normalised(self)
 
     def raw(self, term: str) -> np.ndarray:
         """The un-normalised heatmap of an eq. 4 term (``"og"`` -> :attr:`H_og`)."""
         if term not in TERMS:
             raise KeyError(term)
         return getattr(self, heatmap_name(term))
+
+    # float64, as the fusion computed them
+    def _over_footprint(self) -> np.ndarray:
+        counts = np.asarray(self.footprint_pixels, np.float64)[self.angle_index]
+        return self.H_o.astype(np.float64) / counts
+
+    def _over_view(self) -> np.ndarray:
+        return self.H_o.astype(np.float64) / max(self.valid_pixels, 1)
+
+    def _smoothness(self) -> np.ndarray:
+        from .heatmaps import smoothness_score
+
+        return smoothness_score(self.roughness_mm, compliance_mm=self.compliance_mm)
+
+    def _scaled(self, raw: np.ndarray, term: str) -> np.ndarray:
+        peak = self.maxima[term]
+        if not peak > 0:
+            return np.zeros(raw.shape, np.float32)
+        return (raw / peak).astype(np.float32)
 
 
 @dataclass(frozen=True, slots=True)

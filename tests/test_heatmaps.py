@@ -14,8 +14,10 @@ import sys
 
 import numpy as np
 import pytest
+import scipy.fft
 
 from o3dgrasp import heatmaps as hm
+from o3dgrasp import spectra
 
 # --------------------------------------------------------------------------------------------
 # Inputs
@@ -110,6 +112,25 @@ def ref_overlap(mask, footprint):
         for c in range(w):
             out[r, c] = len(under_footprint(mask, footprint, r, c))
     return out
+
+
+def ref_counts_by_shifts(image, kernel):
+    """ref_overlap for large views: the image shifted under each kernel pixel, summed."""
+    h, w = image.shape
+    kh, kw = kernel.shape
+    padded = np.zeros((h + kh - 1, w + kw - 1), np.int64)
+    padded[kh // 2 : kh // 2 + h, kw // 2 : kw // 2 + w] = image
+    out = np.zeros((h, w), np.int64)
+    for i, j in zip(*np.nonzero(kernel), strict=True):
+        out += padded[i : i + h, j : j + w]
+    return out
+
+
+def test_ref_counts_by_shifts_is_ref_overlap():
+    rng = np.random.default_rng(9)
+    image = rng.random((12, 9)) < 0.5
+    kernel = random_footprint(rng, (5, 7), centre=False)
+    np.testing.assert_array_equal(ref_counts_by_shifts(image, kernel), ref_overlap(image, kernel))
 
 
 def ref_plane_rms(mask, z, footprint, pixel):
@@ -279,8 +300,69 @@ def test_correlate_spectrum_rejects_foreign_spectrum():
 def test_overlap_counts_exact(case):
     mask, z, fp, _ = case
     got = hm.overlap_counts(spectra_for(mask, z, fp), fp)
-    assert got.dtype == np.float64
+    assert got.dtype == np.float32
     np.testing.assert_array_equal(got, ref_overlap(mask, fp))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_correlate_counts_matches_a_direct_count_on_large_views(seed):
+    """The float32 path, on views and pads large enough for its round-off to show."""
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(150, 260, size=2)
+    image = rng.random((h, w)) < rng.uniform(0.3, 0.95)
+    k = int(rng.integers(8, 20)) * 2 + 1
+    kernels = np.stack([random_footprint(rng, (k, k), centre=False) for _ in range(3)])
+    sp = hm.part_spectra(rng.random((h, w)) < 0.5, np.zeros((h, w)), max_kernel_shape=(k, k))
+    got = hm.correlate_counts(kernels, sp, image=image)
+    assert got.dtype == np.float32 and got.shape == (3, h, w)
+    for g, kernel in zip(got, kernels, strict=True):
+        np.testing.assert_array_equal(g, ref_counts_by_shifts(image, kernel))
+    # the view's own mask by default
+    own = hm.correlate_counts(kernels[0], sp)
+    np.testing.assert_array_equal(own, ref_counts_by_shifts(sp.mask, kernels[0]))
+
+
+@pytest.mark.parametrize("knob", ["_COUNT_TOLERANCE", "_COUNT_LIMIT"])
+def test_correlate_counts_falls_back_to_float64(monkeypatch, knob):
+    """Counts whose float32 rounding fails the check (or kernels too large for it) are
+    recomputed in float64: the same exact counts."""
+    rng = np.random.default_rng(5)
+    image = rng.random((90, 70)) < 0.7
+    kernels = np.stack([random_footprint(rng, (15, 15), centre=False) for _ in range(2)])
+    sp = hm.part_spectra(image, np.zeros(image.shape), max_kernel_shape=(15, 15))
+    calls = []
+    original = spectra.correlate_spectrum
+    monkeypatch.setattr(
+        spectra, "correlate_spectrum", lambda f, *a: calls.append(f.dtype) or original(f, *a)
+    )
+    monkeypatch.setattr(spectra, knob, -1.0 if knob == "_COUNT_TOLERANCE" else 1)
+    got = hm.correlate_counts(kernels, sp)
+    assert calls[-1] == np.complex128
+    for g, kernel in zip(got, kernels, strict=True):
+        np.testing.assert_array_equal(g, ref_counts_by_shifts(image, kernel))
+
+
+def test_kernel_spectra_equal_a_full_rfft2():
+    """Transforming only the kernel's rows first is the same transform, bit for bit."""
+    rng = np.random.default_rng(2)
+    sp = hm.part_spectra(np.ones((40, 50), bool), np.zeros((40, 50)), max_kernel_shape=(9, 11))
+    kernels = rng.random((3, 9, 11))
+    for dtype in (np.float64, np.float32):
+        full = scipy.fft.rfft2(
+            np.ascontiguousarray(kernels[:, ::-1, ::-1], dtype=dtype), s=sp.fft_shape
+        )
+        got = spectra._kernel_spectra(kernels, sp, dtype)
+        assert got.dtype == full.dtype
+        np.testing.assert_array_equal(got, full)
+
+
+def test_spectra_without_moments_refuse_a_plane_fit():
+    sp = hm.part_spectra(
+        np.ones((8, 8), bool), np.zeros((8, 8)), max_kernel_shape=(3, 3), moments=False
+    )
+    assert sp.mask_f is None and sp.counts_f.dtype == np.complex64
+    with pytest.raises(ValueError, match="moments=True"):
+        hm.plane_residual_rms(sp, np.ones((3, 3), bool), pixel_size_mm=1.0)
 
 
 def test_overlap_counts_with_smaller_footprint_than_spectra():

@@ -52,7 +52,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
         (["--rrd", "./victim.stl"], "would overwrite the input"),
         (["--out", "x.json", "--rrd", "x.json"], "name the same output"),
         (["--out", "/dev/full"], "is a character device"),
-        (["--out", "/dev/stdout"], "is inside /dev"),
+        (["--out", "/dev/stdout"], "inside /dev"),  # whatever standard output is bound to
         (["--out", "."], "is a folder, not an output file"),
         (["--report", "."], "would replace the current folder"),
         (["--out", "/proc/x.json"], "is inside /proc"),

@@ -149,7 +149,7 @@ def worker(config: str, runs: int) -> dict:
     """Run the pipeline stages in this process; return median stage times and peak RSS."""
     import resource
 
-    from o3dgrasp import Settings, generate_grasps, heatmaps, load_gripper, load_part
+    from o3dgrasp import Settings, generate_grasps, heatmaps, load_gripper, load_part, spectra
     from o3dgrasp._files import write_atomic
     from o3dgrasp.document import document_bytes
 
@@ -161,8 +161,10 @@ def worker(config: str, runs: int) -> dict:
     out = Path(tempfile.mkdtemp()) / "grasps.json"
     generate_grasps(load_part(path, pixel_size_mm=pixel), grippers, settings)  # warm-up
     counts: dict[str, int] = {}
-    for name in ("part_spectra", "_kernel_spectra", "_inverse_crop"):
-        _counting(heatmaps, name, counts)
+    # Each module's own calls (heatmaps' plane moments, the spectra module's correlations).
+    for module in (heatmaps, spectra):
+        for name in ("part_spectra", "_kernel_spectra", "_inverse_crop"):
+            _counting(module, name, counts)
     stages: dict[str, list[float]] = {}
     rrd = out.with_suffix(".rrd")
     for _ in range(runs):

@@ -167,9 +167,9 @@ def render_part(
     for the index; ``report``: :func:`o3dgrasp.figures.report_pngs`; ``rrd``: the
     recording of :func:`o3dgrasp.recording.log_result`.
     """
-    from ..document import dumps, result_to_dict
+    from ..document import document_bytes
 
-    out: dict = {"json": dumps(result_to_dict(result)).encode("utf-8")}
+    out: dict = {"json": document_bytes(result)}
     view = _top_view(result) if picture else None
     if view is not None:
         from ..figures import grasps_png

@@ -95,7 +95,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .._files import STDOUT, Outputs
-    from ..document import dumps, result_to_dict
+    from ..document import document_bytes, result_to_dict
     from ..gripper import load_gripper
     from ..holding import check_mass_for_safety
     from ..part import load_part
@@ -147,23 +147,26 @@ def run(args: argparse.Namespace) -> int:
             _log.info("recording: logged and closed in %.3f s", time.perf_counter() - t0)
         else:
             result = generate_grasps(part, grippers, settings)
-        document = result_to_dict(result)  # once, for the file and the summary
         pictures = {}
         if report is not None:
             from ..figures import report_pngs
 
             pictures = report_pngs(result)
             outputs.stage_folder(report, pictures)
-        text = dumps(document)  # = document_bytes(result)
+        data = document_bytes(result)
         if out is not None:
-            outputs.stage(out, text.encode("utf-8"))
+            outputs.stage(out, data)
         outputs.commit()
     if to_stdout:
-        sys.stdout.write(text)  # the JSON alone: the summary goes to stderr
+        sys.stdout.write(data.decode("utf-8"))  # the JSON alone: the summary goes to stderr
         sys.stdout.flush()
     if not args.quiet:
         say = sys.stderr if to_stdout else sys.stdout
-        print_summary(document, show=args.show, out=None if to_stdout else args.out, file=say)
+        summary = result_to_dict(result, max_grasps=args.show)
+        holds = [[g.holds for g in r.grasps] for r in result.grippers]
+        print_summary(
+            summary, holds, show=args.show, out=None if to_stdout else args.out, file=say
+        )
         if args.rrd:
             print(f"wrote {args.rrd}; look at every step with: {_viewer()} {args.rrd}", file=say)
         if args.report:
@@ -185,8 +188,14 @@ def _viewer() -> str:
         return str(beside)
 
 
-def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
-    """The short table a user reads: views, grippers with their scores, the best grasps."""
+def print_summary(
+    doc: dict, holds: list[list[bool | None]], *, show: int, out: str | None, file=None
+) -> None:
+    """The short table a user reads: views, grippers with their scores, the best grasps.
+
+    *doc* needs only each gripper's best *show* grasps (``result_to_dict(result,
+    max_grasps=show)``); *holds* lists every grasp's ``holds``, per gripper, in its order.
+    """
     file = file or sys.stdout
 
     def say(line: str = "") -> None:
@@ -205,13 +214,12 @@ def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
     else:
         say(f"part mass {part['mass_kg']:.3f} kg, weight {part['weight_n']:.2f} N")
     say("grippers (selection score = max of w_og*H_og + w_ow*H_ow):")
-    for g in doc["grippers"]:
+    for g, held in zip(doc["grippers"], holds, strict=True):
         mark = "*" if g["name"] == doc["selected_gripper"] else " "
-        holding = _count_holds(g["grasps"])
         note = f"  - {g['note']}" if g.get("note") else ""
         say(
-            f"  {mark} {g['name']:<16} {g['selection_score']:8.4f}  {len(g['grasps']):4d} grasps,"
-            f" {holding}{note}"
+            f"  {mark} {g['name']:<16} {g['selection_score']:8.4f}  {len(held):4d} grasps,"
+            f" {_count_holds(held)}{note}"
         )
     best = doc["grippers"][0]
     say(f"selected: {best['name']}")
@@ -233,7 +241,7 @@ def print_summary(doc: dict, *, show: int, out: str | None, file=None) -> None:
                 f"  {_number(g['safety_factor']):>6}  {_number(g['peel_safety']):>6}"
                 f"  {_number(g.get('tolerance_mm')):>6}  {_yes_no(g['holds'])}"
             )
-        more = len(best["grasps"]) - show
+        more = len(holds[0]) - show
         if more > 0:
             say(f"  … {more} more" + (f" in {out}" if out else " (use --out FILE.json)"))
     if out:
@@ -257,9 +265,9 @@ def _sealed_text(pads: list[dict]) -> str:
     return f"{sum(bool(p['sealed']) for p in pads)}/{len(pads)}"
 
 
-def _count_holds(grasps: list[dict]) -> str:
+def _count_holds(holds: list[bool | None]) -> str:
     """How many grasps hold, in words ("963 hold", "holding unknown")."""
-    known = [g["holds"] for g in grasps if g["holds"] is not None]
-    if len(known) < len(grasps):
-        return f"{sum(known)} hold, {len(grasps) - len(known)} unknown (no mass)"
+    known = [h for h in holds if h is not None]
+    if len(known) < len(holds):
+        return f"{sum(known)} hold, {len(holds) - len(known)} unknown (no mass)"
     return f"{sum(known)} hold"

@@ -14,7 +14,6 @@ the ``pixel`` of the JSON output.
 from __future__ import annotations
 
 import time
-from dataclasses import fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -39,17 +38,6 @@ if TYPE_CHECKING:
 
 __all__ = ["log_result"]
 
-# ViewHeatmaps fields logged by name; any other per-pixel field (added by a later version)
-# is logged generically under its field name (today: angle_deg).
-_KNOWN_FIELDS = {
-    "view",
-    "angle_index",  # the same as angle_deg, as an index into GripperResult.angles_deg
-    "normalised",
-    "H_c",
-    "collision",
-    "candidates",
-    *RAW_HEATMAPS,
-}
 _TOP_LABELLED = 10  # the best grasps are drawn larger, in 2-D and 3-D
 #: Grasps per gripper drawn in full in 3-D (TCP axes, approach arrow, footprint); the
 #: others are points coloured by score, so the part stays visible.
@@ -274,15 +262,9 @@ class _Scene:
                         (2, "collision", (230, 25, 75)),
                     ],
                 )
-                for f in fields(m):
-                    value = getattr(m, f.name)
-                    if f.name in _KNOWN_FIELDS or not isinstance(value, np.ndarray):
-                        continue
-                    if value.shape == m.candidates.shape:
-                        finite = value[np.isfinite(value)] if value.dtype != bool else value
-                        lo = float(finite.min()) if finite.size else 0.0
-                        hi = float(finite.max()) if finite.size else 1.0
-                        self.heatmap(self.p(*base, f.name), value, (lo, hi if hi > lo else lo + 1))
+                angle = m.angle_deg  # the best angle at each pixel
+                lo, hi = float(angle.min()), float(angle.max())
+                self.heatmap(self.p(*base, "angle_deg"), angle, (lo, hi if hi > lo else lo + 1))
 
     def fusion(self) -> None:
         w = self.result.settings.weights
