@@ -434,6 +434,28 @@ def test_a_worker_that_dies_is_retried_then_its_part_fails(tmp_path, shared_clus
     assert all(o.files == {"json": b"{}\n"} for o in outcomes if o.row.status == "ok")
 
 
+def _environ(names):
+    return {n: os.environ.get(n) for n in names}
+
+
+def test_local_workers_run_with_one_thread_per_library_and_the_default_allocator(monkeypatch):
+    # Dask's default MALLOC_TRIM_THRESHOLD_ makes every large array a fresh mapping; the
+    # engine's own workers drop it (and only it) from the environment they are started with.
+    from o3dgrasp.batch.engine import Call, Engine, local_worker_environ
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    names = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    with Engine(ClusterOptions(workers=1, memory_limit="2GiB")) as engine:
+        (done,) = engine.run([Call(0, _environ, (names,))])
+    assert done.error == ""
+    assert done.value == {
+        "MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"
+    }
+    assert local_worker_environ() == {k: v for k, v in done.value.items() if v is not None} | {
+        "MKL_NUM_THREADS": "1"
+    }
+
+
 def test_the_api_rejects_a_bad_catalogue_before_any_work():
     with pytest.raises(InvalidInputError, match="no gripper"):
         run_catalogue(str(ROOT / "samples/parts"), [])

@@ -64,14 +64,6 @@ BATCH_GRIPPERS = ("pad_small", "pad_large")
 #: The catalogue section's pixel: small parts, where a shell loop's start-up (importing
 #: Open3D, ~0.8 s a process) is most of each run, the case a catalogue engine is for.
 BATCH_PIXEL_MM = 2.0
-#: What a Dask worker process runs with (distributed.nanny.pre-spawn-environ): one thread
-#: per library, so that N workers on N cores do not oversubscribe them.
-DASK_WORKER_ENV = {
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "OPENBLAS_NUM_THREADS": "1",
-    "MALLOC_TRIM_THRESHOLD_": "65536",
-}
 PICK_BEGIN, PICK_END = "<!-- bench-pick:begin -->", "<!-- bench-pick:end -->"
 #: The bin-picking section: 10 random parts, 1,000 grasps each, for each of these grippers.
 PICK_DIR = Path(tempfile.gettempdir()) / "o3dgrasp-bench"
@@ -103,6 +95,40 @@ CONFIGS = {
 }
 SCAN_POINTS = 200_000
 SCAN_FILE = Path(tempfile.gettempdir()) / "o3dgrasp-bench" / f"plate_holes_scan_{SCAN_POINTS}.ply"
+
+
+class Machine:
+    """The machine line of a table: architecture, cores and how busy they were while the
+    section ran (the load average, and the share of CPU time the hypervisor gave to other
+    machines, "steal", which slows every figure down and is out of our hands)."""
+
+    def __init__(self) -> None:
+        self._start = self._cpu_times()
+        self.load_start = os.getloadavg()[0]
+
+    @staticmethod
+    def _cpu_times() -> list[int]:
+        try:
+            with open("/proc/stat") as f:
+                fields = f.readline().split()[1:9]  # user nice system idle iowait irq softirq steal
+        except OSError:
+            return []
+        return [int(v) for v in fields]
+
+    def steal(self) -> float | None:
+        """Fraction of the CPU time since construction taken by the hypervisor (Linux only)."""
+        end = self._cpu_times()
+        if not end or not self._start:
+            return None
+        delta = [b - a for a, b in zip(self._start, end, strict=True)]
+        return delta[7] / sum(delta) if sum(delta) else None
+
+    def line(self, detail: str = "") -> str:
+        steal = self.steal()
+        busy = f"load average {self.load_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
+        if steal is not None:
+            busy += f", CPU steal {100 * steal:.0f} %"
+        return f"Machine: {platform.machine()}, {os.cpu_count()} cores{detail} ({busy})"
 
 
 def make_scan() -> Path:
@@ -262,10 +288,10 @@ def step_worker(runs: int) -> dict:
     return out
 
 
-def step_table(step: dict, runs: int) -> str:
+def step_table(step: dict, runs: int, machine: Machine) -> str:
     lines = [
         (
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores; median of {runs} loads, each "
+            f"{machine.line()}; median of {runs} loads, each "
             "in a process that had imported o3dgrasp, Open3D, cascadio and trimesh "
             f"({step['imports_s']:.2f} s). A load includes starting the converter's child "
             "process, Open CASCADE's reading and tessellation (0.02 mm, 0.25 rad), reading the "
@@ -327,11 +353,11 @@ def run_cli(config: str, runs: int) -> dict:
     return {"wall_s": statistics.median(walls), "peak_rss_mb": max(peaks)}
 
 
-def tables(rows: dict, cli: dict, help_s: float, runs: int) -> str:
+def tables(rows: dict, cli: dict, help_s: float, runs: int, machine: Machine) -> str:
     stage_names = ["load", "raycast", "heatmaps", "grasps", "output", "generate_grasps"]
     lines = [
         (
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores (all used by Open3D and scipy.fft), "
+            f"{machine.line(', all used by Open3D and scipy.fft')}, "
             f"Python {platform.python_version()}; median of {runs} runs. Parts from samples/parts/ "
             "(plate_holes: 300 x 200 x 2 mm, 6 holes; ribbed_plate: 200 x 150 mm, three 6 mm ribs)."
         ),
@@ -414,6 +440,7 @@ def make_panel(width_mm: int, height_mm: int) -> Path:
 
 def panel_sweep(runs: int) -> str:
     """Whole-process time and peak memory of `o3dgrasp grasp` on growing panels."""
+    machine = Machine()
     rows = []
     for w, h, px in PANELS:
         path = make_panel(w, h)
@@ -435,7 +462,7 @@ def panel_sweep(runs: int) -> str:
     per_px_600 = next(r[4] / r[3] for r in rows if r[:3] == (600, 400, 1.0))
     lines = [
         (
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores; whole `o3dgrasp grasp` "
+            f"{machine.line()}; whole `o3dgrasp grasp` "
             f"processes (imports and the JSON of every grasp included), pad_small + cups_4; "
             f"median of {runs} runs (one at 0.5 mm)."
         ),
@@ -556,9 +583,11 @@ def batch_section(pixel_mm: float = BATCH_PIXEL_MM, runs: int = 2) -> str:
     each is kept (other jobs on the machine only ever make a run slower); the shell loop,
     the longest, runs once.
     """
+    from o3dgrasp.batch.engine import local_worker_environ
+
     parts = _batch_parts()
     n = len(parts)
-    load = os.getloadavg()[0]
+    machine = Machine()
     grippers = [a for g in BATCH_GRIPPERS for a in ("-g", str(GRIPPERS / f"{g}.toml"))]
     grippers += ["--pixel-size", str(pixel_mm)]
     scratch = Path(tempfile.mkdtemp(prefix="o3dgrasp-bench-batch-"))
@@ -574,6 +603,7 @@ def batch_section(pixel_mm: float = BATCH_PIXEL_MM, runs: int = 2) -> str:
                        *extra])
 
     pixel = ["--batch-pixel", str(pixel_mm)]
+    worker_env = local_worker_environ()  # what the local cluster's workers run with
     twos, ones, reruns, loops, single, apis = [], [], [], [], [], []
     loop_cmd = [sys.executable, __file__, "--batch-loop", *pixel]
     for _ in range(runs):
@@ -581,19 +611,17 @@ def batch_section(pixel_mm: float = BATCH_PIXEL_MM, runs: int = 2) -> str:
         reruns.append(batch(2)[0])
         ones.append(batch(1, "--force"))
         loops.append(json.loads(_child(loop_cmd)[2])["loop_s"])
-        single.append(json.loads(_child(loop_cmd, env=DASK_WORKER_ENV)[2])["loop_s"])
+        single.append(json.loads(_child(loop_cmd, env=worker_env)[2])["loop_s"])
         apis.append(json.loads(_child([sys.executable, __file__, "--batch-api", *pixel])[2]))
     (two_s, two_cpu), (one_s, one_cpu), rerun_s = min(twos), min(ones), min(reruns)
     loop_s, single_s = min(loops), min(single)
     api = min(apis, key=lambda r: r["batch_s"])
     help_s = statistics.median(_timed([sys.executable, "-m", "o3dgrasp", "--help"])[0]
                                for _ in range(3))
-    load_end = os.getloadavg()[0]
     by_loop = (api["batch_s"] - api["empty_s"] - single_s) / n
     by_work = (api["batch_s"] - api["empty_s"] - api["work_s"]) / n
     note = (
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared with other jobs (load "
-        f"average {load:.1f} at the start, {load_end:.1f} at the end); the fastest of {runs} "
+        f"{machine.line()}; the fastest of {runs} "
         "runs of each (the shell loop: one). "
         f"Catalogue: {n} parts (the {n - BATCH_VARIANTS} sample STL parts and {BATCH_VARIANTS} "
         f"generated variants, which `tools/bench.py` writes to {BATCH_DIR}) x 2 grippers "
@@ -683,6 +711,7 @@ def pick_worker(gripper: str, runs: int) -> dict:
 
 
 def pick_section(runs: int) -> str:
+    machine = Machine()
     rows = {}
     for g in PICK_GRIPPERS:
         make_pick_scene(g)  # generated outside the timed process
@@ -692,7 +721,7 @@ def pick_section(runs: int) -> str:
     stages = list(first["stages_s"])
     lines = [
         (
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores; median of {runs} runs of "
+            f"{machine.line()}; median of {runs} runs of "
             "`check_picks` in a process that had imported Open3D and loaded the scene (the "
             "scan, POSES.json, the grasps JSONs, part and gripper files: `load`). Scene: 10 "
             f"random sample parts dropped into a 450 x 330 x 150 mm bin, scanned at 1 point/mm² "
@@ -777,14 +806,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.write:
             _write_block(panels, PANEL_BEGIN, PANEL_END)
         return 0
+    machine = Machine()
     make_step_files()  # generated outside the timed process
     _, _, out = _child([sys.executable, __file__, "--step-worker", "--runs", str(args.runs)])
-    step = step_table(json.loads(out), args.runs)
+    step = step_table(json.loads(out), args.runs, machine)
     print(step)
     if args.write:
         _write_block(step, STEP_BEGIN, STEP_END)
     if args.step:
         return 0
+    machine = Machine()
     rows, cli = {}, {}
     for name in args.only or CONFIGS:
         _, _, out = _child([sys.executable, __file__, "--worker", name, "--runs", str(args.runs)])
@@ -794,7 +825,7 @@ def main(argv: list[str] | None = None) -> int:
     help_s = statistics.median(
         _child([sys.executable, "-m", "o3dgrasp", "--help"])[0] for _ in range(args.runs)
     )
-    text = tables(rows, cli, help_s, args.runs)
+    text = tables(rows, cli, help_s, args.runs, machine)
     print(text)
     if args.write:
         _write_block(text, BEGIN, END)

@@ -42,7 +42,9 @@ DOC = ROOT / "docs/plugins.md"
 LIMITS = {"position_mm": 2.0, "angle_deg": 3.0, "rms": 0.05, "moved_mm": 0.01, "moved_deg": 0.5}
 
 
-def measure(part_path: Path, *, pixel_size: float, seed: int, workdir: Path) -> dict:
+def measure(
+    part_path: Path, *, pixel_size: float, seed: int, workdir: Path, overlap: str = "contact"
+) -> list[dict]:
     """All figures of one sample part, one row per gripper."""
     from o3dgrasp import Settings, generate_grasps, load_gripper, load_part
     from o3dgrasp.holding import part_mass_kg
@@ -58,7 +60,11 @@ def measure(part_path: Path, *, pixel_size: float, seed: int, workdir: Path) -> 
     grippers = [load_gripper(g) for g in GRIPPERS]
     cad = load_part(part_path)
     # A one-sided scan is an open mesh without a volume: both runs get the CAD part's mass.
-    settings = Settings(pixel_size_mm=pixel_size, mass_kg=part_mass_kg(cad, density_g_cm3=7.85))
+    settings = Settings(
+        pixel_size_mm=pixel_size,
+        mass_kg=part_mass_kg(cad, density_g_cm3=7.85),
+        overlap_mode=overlap,
+    )
     points, normals = synthetic_scan(cad.vertices_mm, cad.triangles, seed=seed)
     scan_path = write_cloud(workdir / f"{part_path.stem}.ply", points)
     t0 = time.perf_counter()
@@ -96,24 +102,16 @@ def measure(part_path: Path, *, pixel_size: float, seed: int, workdir: Path) -> 
 
 
 def passes(row: dict) -> bool:
-    return (
-        row["position_mm"] <= LIMITS["position_mm"]
-        and row["angle_deg"] <= LIMITS["angle_deg"]
-        and row["og_rms"] <= LIMITS["rms"]
-        and row["combined_rms"] <= LIMITS["rms"]
-        and row["holes_open"] == row["holes"]
-        and row["moved_position_mm"] <= LIMITS["moved_mm"]
-        and row["moved_angle_deg"] <= LIMITS["moved_deg"]
-    )
+    return not misses(row)
 
 
-def table(rows: list[dict], *, pixel_size: float, seed: int) -> str:
+def table(rows: list[dict], *, pixel_size: float, seed: int, overlap: str = "contact") -> str:
     import os
     import platform
 
     caption = (
         f"Scans: 1 point/mm² of the outline seen from +z, 0.3 mm noise along the normal, "
-        f"1 % outliers, seed {seed}; pixel {pixel_size:g} mm; grid 10 mm; "
+        f"1 % outliers, seed {seed}; pixel {pixel_size:g} mm; grid 10 mm; {overlap} overlap; "
         f"machine: {platform.machine()}, {os.cpu_count()} cores."
     )
     header = (
@@ -138,6 +136,49 @@ def table(rows: list[dict], *, pixel_size: float, seed: int) -> str:
         f"(≤ {LIMITS['moved_mm']:g} mm, ≤ {LIMITS['moved_deg']:g}°)."
     )
     lines += ["", required]
+    return "\n".join(lines)
+
+
+def misses(row: dict) -> list[str]:
+    """The figures of *row* beyond their limits, as ``name value``."""
+    checks = [
+        ("position", row["position_mm"], LIMITS["position_mm"], "{:.2f} mm"),
+        ("approach", row["angle_deg"], LIMITS["angle_deg"], "{:.2f}°"),
+        ("H_og RMS", row["og_rms"], LIMITS["rms"], "{:.3f}"),
+        ("H_c RMS", row["combined_rms"], LIMITS["rms"], "{:.3f}"),
+        ("moved position", row["moved_position_mm"], LIMITS["moved_mm"], "{:.1e} mm"),
+        ("moved approach", row["moved_angle_deg"], LIMITS["moved_deg"], "{:.2f}°"),
+    ]
+    out = [f"{name} {fmt.format(value)}" for name, value, limit, fmt in checks if value > limit]
+    if row["holes_open"] != row["holes"]:
+        out.append(f"holes {row['holes_open']} / {row['holes']}")
+    return out
+
+
+def seed_summary(rows: list[dict], *, overlap: str) -> str:
+    """Rows over several seeds: how many meet every figure, and each miss."""
+    seeds = sorted({r["seed"] for r in rows})
+    failed = [r for r in rows if not passes(r)]
+    lines = [
+        (
+            f"{overlap} overlap, seeds {seeds[0]}–{seeds[-1]}: {len(rows) - len(failed)} of "
+            f"{len(rows)} rows meet every figure."
+        ),
+        "",
+        "| seed | part | gripper | beyond the limits |",
+        "|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['seed']} | `{r['part']}` | {r['gripper']} | {', '.join(misses(r))} |"
+        for r in failed
+    ]
+    worst = {}
+    for r in rows:
+        key = (r["part"], r["gripper"])
+        worst[key] = max(worst.get(key, 0.0), r["combined_rms"])
+    lines += ["", "Largest H_c RMS over the seeds: " + ", ".join(
+        f"{p.removesuffix('.stl')}/{g} {v:.3f}" for (p, g), v in sorted(worst.items())
+    ) + "."]
     return "\n".join(lines)
 
 
@@ -233,6 +274,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--pixel-size", type=float, default=1.0, metavar="MM")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seeds", type=int, metavar="N",
+        help="instead of the table: a summary over seeds 0 … N-1 (what misses, where)",
+    )
+    parser.add_argument(
+        "--overlap", choices=("contact", "paper"), default="contact",
+        help="the heatmaps' overlap rule (Settings.overlap_mode; default contact)",
+    )
     parser.add_argument("--part", action="append", help="only these sample parts (file names)")
     parser.add_argument(
         "--write", action="store_true", help=f"update the table in {DOC.relative_to(ROOT)}"
@@ -250,12 +299,19 @@ def main(argv: list[str] | None = None) -> int:
             write_block("scan-methods", text)
         return 0
     parts = [p for p in PARTS if not args.part or p.name in args.part]
+    seeds = range(args.seeds) if args.seeds else [args.seed]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for part in parts:
-            rows += measure(part, pixel_size=args.pixel_size, seed=args.seed, workdir=Path(tmp))
-            print(f"  {part.name}: done", file=sys.stderr)
-    text = table(rows, pixel_size=args.pixel_size, seed=args.seed)
+        for seed in seeds:
+            for part in parts:
+                found = measure(part, pixel_size=args.pixel_size, seed=seed, workdir=Path(tmp),
+                                overlap=args.overlap)
+                rows += [dict(r, seed=seed) for r in found]
+                print(f"  seed {seed}, {part.name}: done", file=sys.stderr)
+    if args.seeds:
+        print(seed_summary(rows, overlap=args.overlap))
+        return 0 if all(passes(r) for r in rows) else 1
+    text = table(rows, pixel_size=args.pixel_size, seed=args.seed, overlap=args.overlap)
     print(text)
     if args.write:
         write_block("scan-agreement", text)

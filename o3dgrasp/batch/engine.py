@@ -33,6 +33,27 @@ _log = logging.getLogger(__name__)
 #: warning about large tasks is for graphs that repeat data, which these do not.
 _CONFIG = {"distributed.admin.large-graph-warning-threshold": "4GiB"}
 
+#: Dask starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536`` so that freed memory goes
+#: back to the system at once.  Setting it also fixes glibc's mmap threshold at 128 kB, so
+#: every heatmap-sized array is mapped afresh and its pages faulted in again: the pipeline
+#: ran 30-45 % slower in such a process (48 parts at 1 mm pixels: 25.6-37.8 s against
+#: 19.0-21.1 s).  A part's arrays are all freed when it is done, so the workers of a local
+#: cluster run with the allocator's defaults, as ``o3dgrasp grasp`` does.
+_LOCAL_WORKER_ENVIRON = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
+def local_worker_environ() -> dict[str, str]:
+    """The variables the worker processes of a local cluster are started with (besides
+    the client's own environment): one thread per numerical library, so that N workers
+    on N cores do not oversubscribe them."""
+    import dask
+    import distributed  # noqa: F401 - loads distributed's configuration
+
+    with dask.config.set(_LOCAL_WORKER_ENVIRON):
+        spawn = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
+    # As the nanny reads it: a variable already set in this process wins; None unsets.
+    return {k: os.environ.get(k, str(v)) for k, v in spawn.items() if v is not None}
+
 
 @dataclass(frozen=True, slots=True)
 class ClusterOptions:
@@ -177,6 +198,7 @@ class Engine:
             # One task per worker thread at a time: a worker that dies takes no queued,
             # innocent part with it (each would count a death against its retries).
             "distributed.scheduler.worker-saturation": 1.0,
+            **_LOCAL_WORKER_ENVIRON,
         }
         kwargs = {"local_directory": o.local_directory} if o.local_directory else {}
         with dask.config.set(config):
