@@ -438,15 +438,26 @@ def _environ(names):
     return {n: os.environ.get(n) for n in names}
 
 
-def test_local_workers_run_with_one_thread_per_library_and_the_default_allocator(monkeypatch):
+def test_local_workers_run_with_the_default_allocator_and_start_quietly(monkeypatch):
     # Dask's default MALLOC_TRIM_THRESHOLD_ makes every large array a fresh mapping; the
     # engine's own workers drop it (and only it) from the environment they are started with.
+    # With Dask's usual HTTP port taken (a second batch, a dashboard), nothing is printed.
+    import warnings
+
     from o3dgrasp.batch.engine import Call, Engine, local_worker_environ
 
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     names = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-    with Engine(ClusterOptions(workers=1, memory_limit="2GiB")) as engine:
-        (done,) = engine.run([Call(0, _environ, (names,))])
+    with contextlib.ExitStack() as stack:
+        taken = stack.enter_context(socket.socket())
+        with contextlib.suppress(OSError):  # already taken by something else: as good
+            taken.bind(("127.0.0.1", 8787))
+            taken.listen()
+        caught = stack.enter_context(warnings.catch_warnings(record=True))
+        warnings.simplefilter("always")
+        with Engine(ClusterOptions(workers=1, memory_limit="2GiB")) as engine:
+            (done,) = engine.run([Call(0, _environ, (names,))])
+    assert [str(w.message) for w in caught] == []
     assert done.error == ""
     assert done.value == {
         "MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"

@@ -208,6 +208,10 @@ class Engine:
                 processes=True,
                 memory_limit=o.memory_limit,
                 dashboard_address=None,
+                # Without a dashboard the scheduler still serves /health on an HTTP port,
+                # by default 8787 on every interface (and a warning when that is taken, as
+                # by a second batch): a free port, on this machine only.
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                 silence_logs=logging.CRITICAL,  # failures are reported as rows
                 preload=["o3dgrasp.batch._worker"],
                 **kwargs,

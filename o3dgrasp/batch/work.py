@@ -111,6 +111,9 @@ def grasp_part(task: PartTask, data: bytes, render: Render | None = None) -> tup
     Never raises for a bad part: a file that cannot be read is one failed result, a body
     whose run fails is a failed result of that body.
     """
+    from ._worker import wait_for_imports
+
+    wait_for_imports()  # a local worker's preload may still be importing
     import o3dgrasp.pipeline  # noqa: F401 - on a worker's first part: imports are not timed
 
     t0 = time.perf_counter()
