@@ -435,10 +435,14 @@ def test_a_worker_that_dies_is_retried_then_its_part_fails(tmp_path, shared_clus
 
 
 def _environ(names):
-    return {n: os.environ.get(n) for n in names}
+    import dask
+
+    return {n: os.environ.get(n) for n in names} | {
+        "profile": dask.config.get("distributed.worker.profile.enabled")
+    }
 
 
-def test_local_workers_run_with_the_default_allocator_and_start_quietly(monkeypatch):
+def test_local_workers_run_lean_and_start_quietly(monkeypatch):
     # Dask's default MALLOC_TRIM_THRESHOLD_ makes every large array a fresh mapping; the
     # engine's own workers drop it (and only it) from the environment they are started with.
     # With Dask's usual HTTP port taken (a second batch, a dashboard), nothing is printed.
@@ -459,10 +463,12 @@ def test_local_workers_run_with_the_default_allocator_and_start_quietly(monkeypa
             (done,) = engine.run([Call(0, _environ, (names,))])
     assert [str(w.message) for w in caught] == []
     assert done.error == ""
-    assert done.value == {
+    environ = dict(done.value)
+    assert environ.pop("profile") is False  # no profiler: no dashboard to show it
+    assert environ == {
         "MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"
     }
-    assert local_worker_environ() == {k: v for k, v in done.value.items() if v is not None} | {
+    assert local_worker_environ() == {k: v for k, v in environ.items() if v is not None} | {
         "MKL_NUM_THREADS": "1"
     }
 

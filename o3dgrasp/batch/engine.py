@@ -41,6 +41,11 @@ _CONFIG = {"distributed.admin.large-graph-warning-threshold": "4GiB"}
 #: cluster run with the allocator's defaults, as ``o3dgrasp grasp`` does.
 _LOCAL_WORKER_ENVIRON = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
+#: Dask's statistical profiler samples every worker thread's stack every 10 ms, for a
+#: dashboard a batch does not show; with every core busy it cost the parts 10-15 % (two
+#: workers, 48 parts at 2 mm, three runs each way: 6.4-7.1 s against 7.4-8.0 s).
+_LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
 
 def local_worker_environ() -> dict[str, str]:
     """The variables the worker processes of a local cluster are started with (besides
@@ -199,6 +204,7 @@ class Engine:
             # innocent part with it (each would count a death against its retries).
             "distributed.scheduler.worker-saturation": 1.0,
             **_LOCAL_WORKER_ENVIRON,
+            **_LOCAL_WORKER_CONFIG,
         }
         kwargs = {"local_directory": o.local_directory} if o.local_directory else {}
         with dask.config.set(config):
