@@ -7,8 +7,6 @@ so that last-bit noise can never change the bytes of a file.
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import json
 import math
 from collections.abc import Sequence
@@ -16,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import _gc
 from .grasps import quaternion_xyzw
 from .settings import describe
 
@@ -292,7 +291,7 @@ def _grasp_dicts(fields: dict, n: int) -> list[dict]:
             return [value(v, i) for v in node]
         return node.values[i] if isinstance(node, _PerGrasp) else node
 
-    with _gc_paused():
+    with _gc.paused():
         return [value(fields, i) for i in range(n)]
 
 
@@ -314,21 +313,8 @@ def _grasp_lines(fields: dict, n: int) -> list[str]:
         return json.dumps(node).replace("%", "%%")
 
     line = template(fields)
-    with _gc_paused():  # tuples of floats only: nothing for the collector to find
+    with _gc.paused():  # tuples of floats only: nothing for the collector to find
         return [line % values for values in zip(*slots, strict=True)]
-
-
-@contextlib.contextmanager
-def _gc_paused():
-    """The cyclic garbage collector off while millions of acyclic values are made (it
-    would walk them all, again and again, for nothing: 3x the time on big documents)."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
 
 
 def dumps(

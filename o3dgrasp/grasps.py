@@ -8,13 +8,12 @@ filter; :func:`ranked_grasps` poses the kept picks, attaches their holding
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import math
 from collections.abc import Sequence
 
 import numpy as np
 
+from . import _gc
 from .contact import Contact, contact_at
 from .gripper import AnglePlan, Gripper
 from .holding import HOLDS_NOT, HOLDS_UNKNOWN, Load, holding
@@ -342,7 +341,7 @@ def ranked_grasps(
         _known(tol_deg[k]),
         strict=True,
     )
-    with _gc_paused():
+    with _gc.paused():
         return tuple(Grasp(*values) for values in columns)
 
 
@@ -358,16 +357,3 @@ def _empty_contact(n: int, n_pads: int) -> Contact:
 def _known(values: np.ndarray) -> list[float | None]:
     """Safety factors as the result states them: None where the mass is unknown (NaN)."""
     return [None if math.isnan(v) else v for v in np.asarray(values, dtype=np.float64).tolist()]
-
-
-@contextlib.contextmanager
-def _gc_paused():
-    """The cyclic garbage collector off while tens of thousands of grasps are made: they
-    hold no cycles, and it would walk them all, again and again (half the time)."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()

@@ -626,7 +626,7 @@ def batch_section(pixel_mm: float = BATCH_PIXEL_MM, runs: int = 2) -> str:
         f"Catalogue: {n} parts (the {n - BATCH_VARIANTS} sample STL parts and {BATCH_VARIANTS} "
         f"generated variants, which `tools/bench.py` writes to {BATCH_DIR}) x 2 grippers "
         f"({', '.join(BATCH_GRIPPERS)}), {pixel_mm:g} mm pixels. The batch also draws each part's index "
-        "picture (about 0.3 s of matplotlib per part); the shell loop writes the JSON only. CPU: "
+        "picture (matplotlib, at 55 dpi); the shell loop writes the JSON only. CPU: "
         "user + system time of the processes and their workers."
     )
     rows = [
