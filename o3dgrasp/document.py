@@ -121,7 +121,7 @@ def document_bytes(result: GraspResult) -> bytes:
 
     Equal to ``dumps(result_to_dict(result)).encode()``, but each grasp line comes from one
     %-format of its values (:func:`_grasp_lines`), not from a dict per grasp: on 60,000
-    grasps 0.6 s instead of 4 s, and without the dicts' memory.
+    grasps 0.8 s instead of 4.3 s, and without the dicts' memory.
     """
     doc = _header(result)
     lines = []
