@@ -157,6 +157,6 @@ def _note(gripper: Gripper, maps: tuple[ViewHeatmaps, ...], grasps: tuple) -> st
         notes.append(
             f"{gripper.name} never fits fully: at best {percent} of its contact area is on the part"
         )
-    if not any(g.holds for g in grasps):
+    if all(g.holds is False for g in grasps):  # None: unknown (no mass), nothing to say
         notes.append("no grasp reaches the required safety factor")
     return "; ".join(notes)

@@ -170,8 +170,10 @@ def test_open_mesh_without_mass_grasps_with_one_warning(tmp_path, capsys):
     assert len(warnings) == 1 and "open.ply: the mesh is not closed" in warnings[0]
     assert "--mass KG" in warnings[0] and "--density" in warnings[0]
     assert "part mass unknown" in captured.out and "–" in captured.out
+    assert "required safety factor" not in captured.out  # it cannot be judged: no claim
     doc = json.loads(out.read_text())
     assert doc["part"]["mass_kg"] is None and doc["part"]["weight_n"] is None
+    assert "note" not in doc["grippers"][0]
     g = doc["grippers"][0]["grasps"][0]
     assert g["safety_factor"] is None and g["peel_safety"] is None and g["part_weight_n"] is None
     assert g["holds"] is None and g["holding_force_n"] > 0
