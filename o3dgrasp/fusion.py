@@ -281,10 +281,8 @@ def _height_bands(view: View, spectra: hm.PartSpectra, *, compliance_mm: float) 
     levels = np.unique(index[view.mask])
     if len(levels) > _MAX_BANDS:
         return _Bands(index, levels, None)
-    bands = _Bands(index, levels, None)
-    return _Bands(
-        index, levels, [hm.count_spectrum(bands.mask(view, b), spectra) for b in levels]
-    )
+    masks = (view.mask & (index == b) for b in levels)
+    return _Bands(index, levels, [hm.count_spectrum(m, spectra) for m in masks])
 
 
 def _contact_counts(

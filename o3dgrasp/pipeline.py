@@ -93,12 +93,12 @@ def generate_grasps(
     # one kernel transform, one product and one inverse transform per map.
     spectra = [view_spectra(v, grippers, settings) for v in kept]
     heat = []
-    for gripper, plan in zip(grippers, plans, strict=True):
+    for i, (gripper, plan) in enumerate(zip(grippers, plans, strict=True)):
         maps = [
             angle_maps(part, v, s, gripper=gripper, plan=plan, settings=settings)
             for v, s in zip(kept, spectra, strict=True)
         ]
-        if gripper is grippers[-1]:
+        if i == len(grippers) - 1:
             spectra.clear()  # not needed for the last fusion: its memory is free for it
         score = selection_score(maps, settings.weights)
         heat.append((fuse(kept, maps, plan=plan, weights=settings.weights), score))

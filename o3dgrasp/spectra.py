@@ -71,6 +71,7 @@ class PartSpectra:
     z_f: np.ndarray | None
     z2_f: np.ndarray | None
 
+
 # --------------------------------------------------------------------------------------------
 # Validation
 # --------------------------------------------------------------------------------------------
@@ -143,11 +144,11 @@ def part_spectra(
     if not np.all(np.isfinite(z)):
         raise InvalidInputError("height_mm must be finite wherever mask is True")
     z0_mm = float(z.mean()) if z.size else 0.0
-    dz = np.zeros((h, w), dtype=np.float64)
-    dz[mask] = z - z0_mm
 
     spectra = (None, None, None)
     if moments:
+        dz = np.zeros((h, w), dtype=np.float64)
+        dz[mask] = z - z0_mm
         channels = np.stack([mask.astype(np.float64), dz, dz * dz])
         spectra = scipy.fft.rfft2(channels, s=fft_shape, axes=(-2, -1), workers=_FFT_WORKERS)
     counts_f = scipy.fft.rfft2(mask.astype(np.float32), s=fft_shape, workers=_FFT_WORKERS)

@@ -136,6 +136,13 @@ def test_same_inputs_give_byte_identical_output(holed_plate):
     assert a == b
 
 
+def test_one_gripper_object_given_twice_gives_two_equal_results(holed_plate):
+    g = circle_gripper(20.0)
+    result = generate_grasps(holed_plate, [g, g])
+    first, second = (result_to_dict(result)["grippers"][i]["grasps"] for i in (0, 1))
+    assert first == second and len(first) > 0
+
+
 def test_weights_change_the_ranking(holed_plate):
     cog_only = Settings(weights=shapes_weights(og=0, ow=0, cog=1, s=0))
     grasps = generate_grasps(holed_plate, circle_gripper(20.0), cog_only).selected.grasps
