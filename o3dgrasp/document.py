@@ -19,7 +19,7 @@ from .grasps import quaternion_xyzw
 from .settings import describe
 
 if TYPE_CHECKING:
-    from .bin import PickResult
+    from .results import PickResult
     from .gripper import Gripper
     from .results import GraspResult
 

@@ -676,7 +676,7 @@ def pick_worker(gripper: str, runs: int) -> dict:
     folder = make_pick_scene(gripper)
     t0 = time.perf_counter()
     from o3dgrasp._open3d import import_open3d
-    from o3dgrasp.bin import check_picks, load_scene
+    from o3dgrasp.picking import check_picks, load_scene
 
     import_open3d()
     imports_s = time.perf_counter() - t0

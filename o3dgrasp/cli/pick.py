@@ -8,7 +8,7 @@ import sys
 import time
 from dataclasses import fields
 
-from ..bin.model import PickSettings
+from ..results.picking import PickSettings
 from ._options import add_viewer_options
 
 HELP = "choose, for the parts found in a filled bin, the grasps that are free right now"
@@ -151,7 +151,7 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
     up = tuple(parse_direction(args.up, "--up"))
     sensor = None
     if args.sensor is not None:
-        from ..bin.inputs import read_poses
+        from ..picking.inputs import read_poses
 
         units, _ = read_poses(args.poses)
         sensor = tuple(x * UNITS_TO_MM[units] for x in args.sensor)
@@ -182,7 +182,7 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
 
 def run(args: argparse.Namespace) -> int:
     from .._files import STDOUT, Outputs
-    from ..bin import check_picks, load_scene
+    from ..picking import check_picks, load_scene
     from ..document import dumps, picks_to_dict
 
     settings = settings_from_args(args)

@@ -1,6 +1,6 @@
 """Logging a bin check: the scan, the posed parts, their grasps by verdict, the pick order.
 
-:func:`log_picks` logs a finished :class:`~o3dgrasp.bin.PickResult` (``o3dgrasp pick
+:func:`log_picks` logs a finished :class:`~o3dgrasp.picking.PickResult` (``o3dgrasp pick
 --rrd``) as static data: nothing moves, so there is no timeline to scrub.  3-D entities
 are in the world frame, in the units of ``POSES.json``; the entity tree is in
 docs/recording.md.
@@ -17,11 +17,11 @@ from ._names import COLOURS, entity_path
 if TYPE_CHECKING:
     import rerun as rr
 
-    from ..bin import PickResult
+    from ..results import PickResult
 
 __all__ = ["VERDICT_COLOURS", "log_picks", "picks_document"]
 
-#: Grasp colours by verdict (RGB): free, then each reason of ``o3dgrasp.bin.REASONS``.
+#: Grasp colours by verdict (RGB): free, then each reason of ``o3dgrasp.picking.REASONS``.
 VERDICT_COLOURS = {
     "free": (40, 220, 60),
     "tilt": (255, 160, 0),
@@ -94,7 +94,7 @@ def log_picks(
     Parameters
     ----------
     result : PickResult
-        From :func:`o3dgrasp.bin.check_picks`.
+        From :func:`o3dgrasp.picking.check_picks`.
     recording : rerun.RecordingStream
         Left open.
     root : str

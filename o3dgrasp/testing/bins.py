@@ -1,6 +1,6 @@
 """Synthetic filled bins: sample parts dropped into a box, scanned from above.
 
-For the tests of :mod:`o3dgrasp.bin`, ``tools/make_bin_scene.py`` and the benchmark.
+For the tests of :mod:`o3dgrasp.picking`, ``tools/make_bin_scene.py`` and the benchmark.
 World frame, mm, z up; the bin's inner box is ``[0, size] x [0, size] x [0, depth]``.
 
 Parts are placed one after another (:func:`drop`): turned as asked, moved over their

@@ -8,11 +8,11 @@ grippers and instances, never over grasps).  World frame, mm.
    approach from points on each pad find the posed part's own surface under the pad (its
    material: within the gripper's compliance and the tolerance of the contact plane; a
    point over a hole is not material); a material point is *seen* when the scan's first
-   surface at its pixel is there (:meth:`~o3dgrasp.bin.sensor.RangeImage.seen`), not
+   surface at its pixel is there (:meth:`~o3dgrasp.picking.sensor.RangeImage.seen`), not
    nearer (another part covers it) and not farther or missing (out of sight).  A pad
    passes when at least ``min_seen_fraction`` of its material points are seen.
 3. ``collision``: the volume the gripper sweeps from its pre-grasp to the grasp
-   (:mod:`o3dgrasp.bin.volumes`) holds no scan surface and no bin: rays along the
+   (:mod:`o3dgrasp.picking.volumes`) holds no scan surface and no bin: rays along the
    approach over the volume's cylinders must reach the contact plane (less the
    clearance: the gripper's compliance plus the tolerance, the instance's own surface)
    without hitting the scan's surface or the bin, and must not start behind the scan's
@@ -20,7 +20,7 @@ grippers and instances, never over grasps).  World frame, mm.
 4. ``holds``: the grasps JSON says the grasp holds (null, unknown, fails unless
    ``allow_unknown_holds``).
 
-The pick order (:attr:`~o3dgrasp.bin.model.PickResult.order`) ranks the instances that
+The pick order (:attr:`~o3dgrasp.picking.model.PickResult.order`) ranks the instances that
 have a free grasp: the most exposed first (the seen fraction of the part's surface that
 faces the sensor, in steps of 10 %), then the highest (centre of gravity along up), then
 the best free grasp's score.
@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._open3d import import_open3d
-from .model import (
+from ..results.picking import (
     DEFAULT_APPROACH_MM,
     BinScene,
     InstancePicks,
@@ -277,7 +277,7 @@ def check_picks(scene: BinScene, settings: PickSettings | None = None) -> PickRe
     Parameters
     ----------
     scene : BinScene
-        From :func:`o3dgrasp.bin.load_scene` (or built in memory).
+        From :func:`o3dgrasp.picking.load_scene` (or built in memory).
     settings : PickSettings, optional
 
     Returns

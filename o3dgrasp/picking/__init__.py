@@ -5,7 +5,7 @@ the bin's scan (world frame), the detections (``POSES.json``) and optionally the
 :func:`check_picks` decides for every grasp whether the robot may take it now (tilt,
 covered, collision, holds) and in which order to pick the parts::
 
-    from o3dgrasp.bin import PickSettings, check_picks, load_scene
+    from o3dgrasp.picking import PickSettings, check_picks, load_scene
 
     scene = load_scene("samples/bin/scan.npy", "samples/bin/POSES.json",
                        bin="0,0,0,450,330,150")
@@ -14,9 +14,10 @@ covered, collision, holds) and in which order to pick the parts::
         picks = result.instances[i]
         print(picks.id, len(picks.free), picks.rejected())
 
-Modules: :mod:`.model` (settings, inputs and verdicts as frozen dataclasses),
-:mod:`.inputs` (reading the files), :mod:`.sensor` (the scan as the sensor's range image
-and first surface), :mod:`.volumes` (pad points and the gripper's swept volume),
+The settings, inputs and verdicts are frozen dataclasses in
+:mod:`o3dgrasp.results.picking` (re-exported here), beside the grasp
+result types the outputs read.  The modules: :mod:`.inputs` (reading the files),
+:mod:`.sensor` (the scan as the sensor's range image and first surface), :mod:`.volumes` (pad points and the gripper's swept volume),
 :mod:`.checks` (the verdicts and the order).  This package writes nothing:
 ``o3dgrasp.document.picks_to_dict`` makes the JSON, ``o3dgrasp.recording.log_picks`` the
 recording.
@@ -24,13 +25,14 @@ recording.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from .._lazy import lazy_names
 
 if TYPE_CHECKING:
     from .checks import check_picks
     from .inputs import box_bin, load_scene, parse_bin
-    from .model import (
+    from ..results.picking import (
         FREE,
         REASONS,
         BinGeometry,
@@ -62,7 +64,7 @@ _WHERE = {
     "load_scene": "inputs",
     "parse_bin": "inputs",
     **{
-        name: "model"
+        name: ".results.picking"  # -> o3dgrasp.results.picking
         for name in (
             "FREE",
             "REASONS",
@@ -77,13 +79,4 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_names(globals(), _WHERE, __all__)

@@ -27,7 +27,7 @@ import numpy as np
 from .. import _checks
 from ..errors import InvalidInputError, SourceError
 from ..settings import UNITS_TO_MM, check_units
-from .model import BinGeometry, BinScene, InstanceGrasps
+from ..results.picking import BinGeometry, BinScene, InstanceGrasps
 
 __all__ = ["box_bin", "load_scene", "parse_bin", "read_grasps", "read_poses", "read_scan"]
 

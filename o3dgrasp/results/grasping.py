@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .gripper import Gripper
-    from .part import Part
-    from .projection import View
-    from .settings import Settings
+    from ..gripper import Gripper
+    from ..part import Part
+    from ..projection import View
+    from ..settings import Settings
 
 __all__ = [
     "TERMS",
@@ -207,7 +207,7 @@ class ViewHeatmaps:
         return self.H_o.astype(np.float64) / max(self.valid_pixels, 1)
 
     def _smoothness(self) -> np.ndarray:
-        from .heatmaps import smoothness_score
+        from ..heatmaps import smoothness_score
 
         return smoothness_score(self.roughness_mm, compliance_mm=self.compliance_mm)
 

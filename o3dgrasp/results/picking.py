@@ -2,7 +2,7 @@
 
 Everything here is plain data in the world (robot base) frame and in millimetres; the
 units of ``POSES.json`` (:attr:`BinScene.units`) come back only on output.  The inputs
-are read by :mod:`o3dgrasp.bin.inputs`, the verdicts filled by :mod:`o3dgrasp.bin.checks`.
+are read by :mod:`o3dgrasp.picking.inputs`, the verdicts filled by :mod:`o3dgrasp.picking.checks`.
 """
 
 from __future__ import annotations
