@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Iterable
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import InvalidInputError
+from .errors import InvalidInputError, SourceError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -27,7 +29,9 @@ __all__ = [
     "known_keys",
     "number",
     "positive",
+    "readable_file",
     "rigid_transform",
+    "rigid_transforms",
     "vector",
 ]
 
@@ -149,15 +153,84 @@ def finite_rows(points: np.ndarray, *, where: str, what: str) -> np.ndarray:
 
 
 #: How far a rotation may be from orthonormal: decimals rounded in a file (cos 45° = 0.7071068).
-_ORTHONORMAL_TOLERANCE = 1e-6
+ORTHONORMAL_TOLERANCE = 1e-6
+#: The same for poses from a pose estimator, which often computes in float32.
+DETECTED_POSE_TOLERANCE = 1e-4
+
+
+def rigid_transforms(
+    values: object,
+    *,
+    name: str,
+    where: str | None = None,
+    labels: Sequence[str] | None = None,
+    tolerance: float = ORTHONORMAL_TOLERANCE,
+) -> np.ndarray:
+    """N 4 x 4 rigid transforms, checked all at once: (N, 4, 4) float64.
+
+    *values* holds N candidates (nested lists or arrays).  Each must be finite, its
+    rotation (the upper left 3 x 3) orthonormal within *tolerance* with determinant +1,
+    its last row 0 0 0 1.  The first that is not gives one line naming *where*, its label
+    (``labels[i]``, e.g. ``"grasp 3: "``) and `name`, and what is wrong with it.
+    """
+    import numpy as np
+
+    items = list(values) if isinstance(values, list | tuple) else list(np.asarray(values))
+    labels = labels if labels is not None else [""] * len(items)
+
+    def fail(i: int, problem: str) -> InvalidInputError:
+        return InvalidInputError(f"{_prefix(where)}{labels[i]}`{name}` {problem}")
+
+    if not items:
+        return np.zeros((0, 4, 4))
+    try:
+        m = np.array(items, dtype=np.float64)
+    except (TypeError, ValueError):
+        m = None
+    if m is None or m.shape != (len(items), 4, 4):
+        i, shape = _first_not_4x4(items)
+        raise fail(i, f"must be a 4 x 4 matrix (a list of 4 rows of 4 numbers), got {shape}")
+    finite = np.isfinite(m).all(axis=(1, 2))
+    r = np.where(finite[:, None, None], m[:, :3, :3], 0.0)
+    error = np.abs(np.swapaxes(r, 1, 2) @ r - np.eye(3)).max(axis=(1, 2))
+    bottom = np.abs(m[:, 3] - (0.0, 0.0, 0.0, 1.0)).max(axis=1)
+    mirror = np.linalg.det(r) <= 0
+    bad = ~finite | (bottom > 1e-9) | (error > tolerance) | mirror
+    if not bad.any():
+        return m
+    i = int(np.flatnonzero(bad)[0])
+    if not finite[i]:
+        raise fail(i, "is not a rigid transform: it has NaN or infinite entries")
+    if bottom[i] > 1e-9:
+        raise fail(i, f"must end with the row [0, 0, 0, 1], got {m[i, 3].tolist()}")
+    if error[i] > tolerance:
+        raise fail(
+            i,
+            "is not a rigid transform: its rotation (the upper left 3 x 3) is off "
+            f"orthonormal by {error[i]:.2g} (at most {tolerance:g})",
+        )
+    raise fail(i, "is not a rigid transform: its rotation is a reflection (determinant -1)")
+
+
+def _first_not_4x4(items: list) -> tuple[int, str]:
+    """The index of the first item that is not a 4 x 4 array of numbers, and what it is."""
+    import numpy as np
+
+    for i, item in enumerate(items):
+        try:
+            shape = np.asarray(item, dtype=np.float64).shape
+        except (TypeError, ValueError):
+            return i, f"{item!r}"[:80]
+        if shape != (4, 4):
+            return i, f"shape {shape}"
+    return 0, "a ragged list"
 
 
 def rigid_transform(name: str, value: object, *, where: str | None = None) -> np.ndarray:
     """A (4, 4) float64 rigid transform from a row-major list of 4 rows of 4 numbers.
 
-    The rotation (the upper left 3 x 3) must be orthonormal with determinant +1 within
-    1e-6, so that rounded decimals pass (such a rotation is replaced by the nearest exact
-    one; an exact one is kept as it is), and the last row must be (0, 0, 0, 1).
+    Checked as :func:`rigid_transforms` checks one (within 1e-6, so that rounded decimals
+    pass); a rotation that is not exactly orthonormal is replaced by the nearest one.
     """
     import numpy as np
     from scipy.spatial.transform import Rotation
@@ -168,23 +241,23 @@ def rigid_transform(name: str, value: object, *, where: str | None = None) -> np
             f"{_prefix(where)}`{name}` must be a 4 x 4 matrix: a list of 4 rows of 4 numbers, "
             f"got {value!r}"
         )
-    m = np.array([vector(f"{name} row {i + 1}", r, 4, where=where) for i, r in enumerate(rows)])
-    if not np.allclose(m[3], (0.0, 0.0, 0.0, 1.0), rtol=0.0, atol=1e-12):
-        raise InvalidInputError(
-            f"{_prefix(where)}`{name}` must end with the row [0, 0, 0, 1], got {m[3].tolist()}"
-        )
+    rows = [vector(f"{name} row {i + 1}", r, 4, where=where) for i, r in enumerate(rows)]
+    m = rigid_transforms([rows], name=name, where=where)[0]
     r = m[:3, :3]
-    error = float(np.abs(r.T @ r - np.eye(3)).max())
-    if np.linalg.det(r) < 0 or error > _ORTHONORMAL_TOLERANCE:
-        what = (
-            "a reflection (determinant -1)"
-            if np.linalg.det(r) < 0
-            else f"off orthonormal by {error:.2g}"
-        )
-        raise InvalidInputError(
-            f"{_prefix(where)}`{name}` must be a rigid transform: its rotation (the upper "
-            f"left 3 x 3) is {what}"
-        )
-    if error > 1e-12:
+    if float(np.abs(r.T @ r - np.eye(3)).max()) > 1e-12:
         m[:3, :3] = Rotation.from_matrix(r).as_matrix()
     return m
+
+
+def readable_file(path: str | os.PathLike[str]) -> Path:
+    """*path* as a Path if it is a non-empty, readable regular file, else a SourceError."""
+    p = Path(path)
+    if not p.exists():
+        raise SourceError(f"{p}: no such file")
+    if not p.is_file():
+        raise SourceError(f"{p}: not a regular file")
+    if not os.access(p, os.R_OK):
+        raise SourceError(f"{p}: not readable (permission denied)")
+    if p.stat().st_size == 0:
+        raise SourceError(f"{p}: the file is empty")
+    return p

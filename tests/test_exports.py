@@ -577,15 +577,15 @@ def test_export_says_what_it_wrote(tmp_path, bracket_doc, capsys):
     ("content", "match"),
     [
         (None, "no such file"),
-        (b"", "not a valid JSON file"),
-        (b"{not json", "not a valid JSON file"),
+        (b"", "the file is empty"),
+        (b"{not json", "invalid JSON at line 1, column 2"),
         (b"\xff\xfe\x00", "not UTF-8"),
         (b"[1, 2, 3]", "not a grasps document"),
         (b'{"type": "FeatureCollection", "features": []}', "not a grasps document"),
         (b'{"units": "mm", "selected_gripper": "a", "grippers": []}', "non-empty"),
         (
             b'{"units": "ft", "selected_gripper": "a", "grippers": [{"name": "a", "grasps": []}]}',
-            "`units` must be one of",
+            "`units`: unknown units 'ft'",
         ),
     ],
 )
@@ -618,11 +618,26 @@ def _set_matrix(doc, value):
             lambda d: _set_matrix(d, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]),
             "grasp 2: `matrix` must be a 4 x 4",
         ),
-        (lambda d: _set_matrix(d, (2 * np.eye(4)).tolist()), "grasp 2: `matrix` is not a rigid"),
-        (lambda d: _set_matrix(d, np.diag([1.0, 1, -1, 1]).tolist()), "is not a rigid"),
+        (
+            lambda d: _set_matrix(d, (2 * np.eye(4)).tolist()),
+            "grasp 2: `matrix` must end with the row [0, 0, 0, 1], got [0.0, 0.0, 0.0, 2.0]",
+        ),
+        (
+            lambda d: _set_matrix(d, np.diag([2.0, 2, 2, 1]).tolist()),
+            "grasp 2: `matrix` is not a rigid transform: its rotation (the upper left 3 x 3) "
+            "is off orthonormal by 3",
+        ),
+        (
+            lambda d: _set_matrix(d, np.diag([1.0, 1, -1, 1]).tolist()),
+            "is not a rigid transform: its rotation is a reflection",
+        ),
         (
             lambda d: _set_matrix(d, [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 1]]),
-            "is not a rigid",
+            "must end with the row [0, 0, 0, 1]",
+        ),
+        (
+            lambda d: _set_matrix(d, np.full((4, 4), np.nan).tolist()),
+            "grasp 2: `matrix` is not a rigid transform: it has NaN or infinite entries",
         ),
         (lambda d: grasps_of(d)[1][0].pop("matrix"), "a grasp has no `matrix`"),
         (lambda d: grasps_of(d)[1][0].pop("pre_grasp"), "has no `pre_grasp` (the others do)"),

@@ -338,14 +338,14 @@ def test_the_cli_checks_all_outputs_first_and_writes_them_together(tmp_path, cap
     assert "name the same output" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]
     # a run that fails after the recording was logged and closed leaves neither output
-    import o3dgrasp.document
+    import o3dgrasp.document.grasps
 
     def full(*args, **kwargs):
         raise SourceError("the disk is full")
 
     run = ["grasp", PLATE, "-g", SMALL, "--pixel-size", "4", "--rrd", str(rrd), "--out", str(out)]
     with monkeypatch.context() as m:
-        m.setattr(o3dgrasp.document, "dumps", full)  # the JSON, made after the recording
+        m.setattr(o3dgrasp.document.grasps, "dumps", full)  # the JSON, made after the recording
         assert main(["-q", *run]) == 2
     assert "the disk is full" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]

@@ -151,9 +151,9 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
     up = tuple(parse_direction(args.up, "--up"))
     sensor = None
     if args.sensor is not None:
-        from ..picking.inputs import read_poses
+        from ..document.poses import read_poses
 
-        units, _ = read_poses(args.poses)
+        units = read_poses(args.poses).units
         sensor = tuple(x * UNITS_TO_MM[units] for x in args.sensor)
     names = {
         "max_tilt_deg": "--max-tilt",
@@ -183,7 +183,7 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
 def run(args: argparse.Namespace) -> int:
     from .._files import STDOUT, Outputs
     from ..picking import check_picks, load_scene
-    from ..document import dumps, picks_to_dict
+    from ..document import picks_bytes
 
     settings = settings_from_args(args)
     to_stdout = args.out == STDOUT
@@ -213,17 +213,16 @@ def run(args: argparse.Namespace) -> int:
 
             with open_recording(outputs, rrd, spawn=args.spawn, connect=args.connect) as rec:
                 log_picks(result, rec)
-        document = picks_to_dict(result)
-        text = dumps(document, one_per_line=("free",))
+        data = picks_bytes(result)
         if out is not None:
-            outputs.stage(out, text.encode("utf-8"))
+            outputs.stage(out, data)
         outputs.commit()
     if to_stdout:
-        sys.stdout.write(text)
+        sys.stdout.write(data.decode("utf-8"))
         sys.stdout.flush()
     if not args.quiet:
         say = sys.stderr if to_stdout else sys.stdout
-        print_summary(result, document, file=say)
+        print_summary(result, file=say)
         if args.out and not to_stdout:
             print(f"wrote {args.out}", file=say)
         if args.rrd:
@@ -231,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def print_summary(result, document: dict, *, file=None) -> None:
+def print_summary(result, *, file=None) -> None:
     """The table a user reads: the scene, then one line per instance in pick order."""
     file = file or sys.stdout
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ._document import GraspsDocument, GripperGrasps
+    from ..document.grasps import GraspsDocument, GripperGrasps
 
 __all__ = [
     "FORMATS",
@@ -64,10 +64,10 @@ class ExportOptions:
 
 
 def read_document(path) -> GraspsDocument:
-    """Read and check a grasps document (see :func:`o3dgrasp.exports._document.read_document`)."""
-    from ._document import read_document as read
+    """Read and check a grasps document: :func:`o3dgrasp.document.read_grasps_document`."""
+    from ..document.grasps import read_grasps_document
 
-    return read(path)
+    return read_grasps_document(path)
 
 
 def export_bytes(

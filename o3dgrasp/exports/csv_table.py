@@ -26,7 +26,7 @@ from ._convert import length_factor, quaternions_xyzw, scaled
 
 if TYPE_CHECKING:
     from . import ExportOptions
-    from ._document import GraspsDocument, GripperGrasps
+    from ..document.grasps import GraspsDocument, GripperGrasps
 
 __all__ = ["ROTATION_COLUMNS", "export", "rotation_columns"]
 

@@ -31,7 +31,7 @@ from ._convert import length_factor, scaled
 
 if TYPE_CHECKING:
     from . import ExportOptions
-    from ._document import GraspsDocument, GripperGrasps
+    from ..document.grasps import GraspsDocument, GripperGrasps
 
 __all__ = ["CUP_FROM_TCP", "export", "graspgen_document"]
 

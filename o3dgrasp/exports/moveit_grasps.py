@@ -24,7 +24,7 @@ from ._convert import header, length_factor, pose_messages, scaled, yaml_bytes
 
 if TYPE_CHECKING:
     from . import ExportOptions
-    from ._document import GraspsDocument, GripperGrasps
+    from ..document.grasps import GraspsDocument, GripperGrasps
 
 __all__ = ["export", "grasp_messages"]
 

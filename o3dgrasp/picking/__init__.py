@@ -30,8 +30,6 @@ from typing import TYPE_CHECKING
 from .._lazy import lazy_names
 
 if TYPE_CHECKING:
-    from .checks import check_picks
-    from .inputs import box_bin, load_scene, parse_bin
     from ..results.picking import (
         FREE,
         REASONS,
@@ -42,6 +40,8 @@ if TYPE_CHECKING:
         PickResult,
         PickSettings,
     )
+    from .checks import check_picks
+    from .inputs import box_bin, load_scene, parse_bin
 
 __all__ = [
     "FREE",

@@ -1,14 +1,10 @@
 """Reading a bin-picking scene: the scan, ``POSES.json``, the grasps JSONs, the bin.
 
-``POSES.json`` (docs/formats.md)::
-
-    {"units": "mm",
-     "instances": [{"id": "a1", "grasps": "hex_plate.json",
-                    "world_from_object": [[1, 0, 0, 120], [0, 1, 0, 80], [0, 0, 1, 2], [0, 0, 0, 1]]}]}
-
-Each instance names the grasps JSON that ``o3dgrasp grasp`` wrote for its part (a path
-relative to ``POSES.json``); that file names the part file and the gripper files, whose
-relative paths are tried beside the grasps JSON first, then from the current folder.
+``POSES.json`` and the grasps JSONs are read by their readers in :mod:`o3dgrasp.document`.
+Each instance names the grasps JSON that ``o3dgrasp grasp`` wrote for its part; that file
+names the part file and the gripper files, whose relative paths are tried beside the
+grasps JSON first, then from the current folder, and which must still be the files the
+grasps were made for.
 Everything is converted to mm: ``POSES.json``'s translations (and the scan and a box bin,
 which are in its units unless told otherwise) by its ``units``, each grasps JSON's by its
 own (the part file's).  A bad or inconsistent entry is a one-line error naming the file
@@ -17,7 +13,6 @@ and the entry.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,26 +21,13 @@ import numpy as np
 
 from .. import _checks
 from ..errors import InvalidInputError, SourceError
-from ..settings import UNITS_TO_MM, check_units
 from ..results.picking import BinGeometry, BinScene, InstanceGrasps
+from ..settings import UNITS_TO_MM, check_units
 
-__all__ = ["box_bin", "load_scene", "parse_bin", "read_grasps", "read_poses", "read_scan"]
+__all__ = ["box_bin", "load_scene", "parse_bin", "read_grasps", "read_scan"]
 
-#: A pose's rotation may be this far from orthonormal (float32 estimators).
-_RIGID_TOLERANCE = 1e-4
 #: Fewer scan points than this describe no bin.
 MIN_SCAN_POINTS = 100
-_POSES_KEYS = {"units", "instances"}
-_INSTANCE_KEYS = {"id", "grasps", "world_from_object"}
-
-
-@dataclass(frozen=True, slots=True)
-class PoseEntry:
-    """One detection of ``POSES.json``: its id, grasps JSON and pose (translation in mm)."""
-
-    id: str
-    grasps_path: Path
-    world_from_object: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,96 +45,6 @@ class GraspsFile:
     holds: np.ndarray
 
 
-def _read_json(path: Path, what: str):
-    from ..sources.mesh import check_readable
-
-    p = check_readable(path)
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise SourceError(f"{p}: not a {what} (not UTF-8 text)") from None
-    except json.JSONDecodeError as exc:
-        raise SourceError(
-            f"{p}: not a {what} (invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg})"
-        ) from None
-
-
-def _rigid(value, *, where: str, name: str) -> np.ndarray:
-    """A 4 x 4 rigid transform (rotation and translation, last row 0 0 0 1)."""
-    try:
-        m = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{where}: `{name}` must be a 4 x 4 matrix of numbers") from None
-    if m.shape != (4, 4):
-        raise InvalidInputError(f"{where}: `{name}` must be a 4 x 4 matrix, got shape {m.shape}")
-    if not np.isfinite(m).all():
-        raise InvalidInputError(f"{where}: `{name}` has NaN or infinite entries")
-    if np.abs(m[3] - (0, 0, 0, 1)).max() > 1e-9:
-        raise InvalidInputError(
-            f"{where}: `{name}`'s last row must be 0 0 0 1, got {m[3].tolist()}"
-        )
-    r = m[:3, :3]
-    error = float(np.abs(r.T @ r - np.eye(3)).max())
-    if error > _RIGID_TOLERANCE:
-        raise InvalidInputError(
-            f"{where}: `{name}` is not a rigid transform: its rotation is not orthonormal "
-            f"(|R^T R - I| = {error:.2g})"
-        )
-    if np.linalg.det(r) < 0:
-        raise InvalidInputError(f"{where}: `{name}` is a mirror (its rotation has determinant -1)")
-    return m
-
-
-def read_poses(path: str | os.PathLike[str]) -> tuple[str, list[PoseEntry]]:
-    """Read ``POSES.json``: its units and entries (translations converted to mm)."""
-    p = Path(path)
-    doc = _read_json(p, "poses file")
-    if not isinstance(doc, dict):
-        raise InvalidInputError(f"{p}: expected a JSON object with `units` and `instances`")
-    _checks.known_keys(doc, _POSES_KEYS, where=str(p), what="the poses file")
-    if "units" not in doc:
-        raise InvalidInputError(f"{p}: `units` is missing (the unit of the poses: mm, m or in)")
-    try:
-        units = check_units(doc["units"])
-    except InvalidInputError as exc:
-        raise InvalidInputError(f"{p}: `units`: {exc}") from None
-    instances = doc.get("instances")
-    if not isinstance(instances, list):
-        raise InvalidInputError(f"{p}: `instances` must be a list of detections")
-    scale = UNITS_TO_MM[units]
-    entries, seen = [], {}
-    for i, item in enumerate(instances):
-        where = f"{p}: instances[{i}]"
-        if not isinstance(item, dict):
-            raise InvalidInputError(
-                f"{where}: expected an object with {', '.join(sorted(_INSTANCE_KEYS))}"
-            )
-        ident = item.get("id")
-        if isinstance(ident, str) and ident:
-            where += f" (id {ident!r})"
-        _checks.known_keys(item, _INSTANCE_KEYS, where=where, what="a detection")
-        missing = sorted(_INSTANCE_KEYS - set(item))
-        if missing:
-            raise InvalidInputError(f"{where}: `{missing[0]}` is missing")
-        if not isinstance(ident, str) or not ident.strip():
-            raise InvalidInputError(f"{where}: `id` must be a non-empty string, got {ident!r}")
-        if ident in seen:
-            raise InvalidInputError(
-                f"{where}: the id is used twice (also instances[{seen[ident]}])"
-            )
-        seen[ident] = i
-        grasps = item["grasps"]
-        if not isinstance(grasps, str) or not grasps:
-            raise InvalidInputError(f"{where}: `grasps` must be the path of a grasps JSON")
-        matrix = _rigid(item["world_from_object"], where=where, name="world_from_object")
-        matrix[:3, 3] *= scale
-        grasps_path = Path(grasps) if os.path.isabs(grasps) else p.parent / grasps
-        if not grasps_path.is_file():
-            raise SourceError(f"{where}: the grasps file {grasps_path} does not exist")
-        entries.append(PoseEntry(ident, grasps_path, matrix))
-    return units, entries
-
-
 def _resolve(name: str, base: Path, *, where: str, what: str) -> Path:
     p = Path(name)
     if p.is_absolute():
@@ -166,14 +58,6 @@ def _resolve(name: str, base: Path, *, where: str, what: str) -> Path:
     raise SourceError(f"{where}: its {what} {name!r} is not found ({tried})")
 
 
-def _grasp_field(grasps: list, key: str, *, where: str):
-    try:
-        return [g[key] for g in grasps]
-    except (KeyError, TypeError):
-        bad = next(i for i, g in enumerate(grasps) if not isinstance(g, dict) or key not in g)
-        raise InvalidInputError(f"{where}, grasp {bad}: `{key}` is missing") from None
-
-
 def read_grasps(
     path: str | os.PathLike[str], *, grippers: tuple[str, ...] | None = None
 ) -> GraspsFile:
@@ -181,141 +65,83 @@ def read_grasps(
 
     *grippers* keeps only the grasps of the grippers of those names (each must be there).
     """
+    from ..document.grasps import read_grasps_document
     from ..gripper import load_gripper
     from ..part import load_part
 
     p = Path(path)
     where = str(p)
-    doc = _read_json(p, "grasps JSON")
-    if not isinstance(doc, dict) or not isinstance(doc.get("grippers"), list):
-        raise InvalidInputError(
-            f"{where}: not a grasps JSON of `o3dgrasp grasp` (no `grippers` list)"
-        )
-    part_doc = doc.get("part")
-    if not isinstance(part_doc, dict) or not isinstance(part_doc.get("path"), str):
+    doc = read_grasps_document(p)
+    if not doc.part_path:
         raise InvalidInputError(f"{where}: `part.path` is missing")
-    try:
-        units = check_units(doc.get("units"))
-    except InvalidInputError as exc:
-        raise InvalidInputError(f"{where}: `units`: {exc}") from None
-    scale = UNITS_TO_MM[units]
-    part_path = _resolve(part_doc["path"], p.parent, where=where, what="part file")
-    pixel = (doc.get("settings") or {}).get("pixel_size", 1.0)
+    scale = doc.mm_per_unit
+    part_path = _resolve(doc.part_path, p.parent, where=where, what="part file")
     part = load_part(
-        part_path,
-        units=units,
-        body=part_doc.get("body"),
-        pixel_size_mm=pixel if isinstance(pixel, int | float) and pixel > 0 else 1.0,
+        part_path, units=doc.units, body=doc.part_body, pixel_size_mm=doc.pixel_size or 1.0
     )
-    _check_part(part, part_doc, scale=scale, where=where, part_path=part_path)
-    names = [g.get("name") for g in doc["grippers"] if isinstance(g, dict)]
-    wanted = [g for g in doc["grippers"] if isinstance(g, dict)]
+    _check_part(part, doc, where=where, part_path=part_path)
+    wanted = doc.grippers
     if grippers is not None:
-        absent = [n for n in grippers if n not in names]
-        if absent:
-            raise InvalidInputError(
-                f"{where}: no gripper named {absent[0]!r} (it has {', '.join(map(str, names))})"
-            )
-        wanted = [g for g in wanted if g.get("name") in grippers]
-    loaded, columns = [], {k: [] for k in ("index", "rank", "score", "matrix", "on", "holds")}
+        for name in grippers:
+            doc.gripper(name)  # each must be there
+        wanted = tuple(g for g in wanted if g.name in grippers)
+    loaded, blocks = [], []
     for entry in wanted:
-        name = entry.get("name")
-        at = f"{where}: gripper {name!r}"
-        if not isinstance(entry.get("path"), str) or not isinstance(entry.get("grasps"), list):
-            raise InvalidInputError(f"{at}: `path` or `grasps` is missing")
-        gripper = load_gripper(_resolve(entry["path"], p.parent, where=at, what="gripper file"))
-        if gripper.name != name:
+        at = f"{where}: gripper {entry.name!r}"
+        if not entry.path:
+            raise InvalidInputError(f"{at}: `path` is missing")
+        gripper = load_gripper(_resolve(entry.path, p.parent, where=at, what="gripper file"))
+        if gripper.name != entry.name:
             raise InvalidInputError(
-                f"{at}: its file {entry['path']} now names the gripper {gripper.name!r}; "
+                f"{at}: its file {entry.path} now names the gripper {gripper.name!r}; "
                 "rerun o3dgrasp grasp"
             )
-        grasps = entry["grasps"]
-        if not grasps:
+        if not len(entry):
             continue
-        matrices = _array(_grasp_field(grasps, "matrix", where=at), (4, 4), where=at, key="matrix")
-        matrices[:, :3, 3] *= scale
-        pads = _grasp_field(grasps, "pads", where=at)
-        counts = {len(x) if isinstance(x, list) else -1 for x in pads}
-        if counts != {gripper.pad_count}:
+        if entry.pads_on.shape[1] != gripper.pad_count:
             raise InvalidInputError(
-                f"{at}: its grasps have {sorted(counts)} pads, the gripper file "
+                f"{at}: its grasps have {entry.pads_on.shape[1]} pads, the gripper file "
                 f"{gripper.pad_count}: the file changed since; rerun o3dgrasp grasp"
             )
-        try:
-            on = np.array([[bool(d["on"]) for d in x] for x in pads], dtype=bool)
-        except (KeyError, TypeError):
-            raise InvalidInputError(f"{at}: a grasp's pad has no `on`") from None
-        if not gripper.switchable:
-            on[:] = True  # no valves: every pad works, whatever its overlap
-        holds = _grasp_field(grasps, "holds", where=at)
-        if any(h not in (True, False, None) for h in holds):
-            raise InvalidInputError(f"{at}: `holds` must be true, false or null")
-        columns["index"].append(np.full(len(grasps), len(loaded)))
-        columns["rank"].append(
-            _array(_grasp_field(grasps, "rank", where=at), (), where=at, key="rank")
-        )
-        columns["score"].append(
-            _array(_grasp_field(grasps, "score", where=at), (), where=at, key="score")
-        )
-        columns["matrix"].append(matrices)
-        columns["on"].append(on)
-        columns["holds"].append(np.array([-1 if h is None else int(h) for h in holds], np.int8))
+        blocks.append((len(loaded), entry, gripper))
         loaded.append(gripper)
     if not loaded:
         raise InvalidInputError(f"{where}: holds no grasps")
     width = max(g.pad_count for g in loaded)
-    on = np.zeros((sum(len(x) for x in columns["on"]), width), bool)
+    on = np.zeros((sum(len(e) for _, e, _ in blocks), width), bool)
     row = 0
-    for block in columns["on"]:
-        on[row : row + len(block), : block.shape[1]] = block
-        row += len(block)
+    for _, entry, gripper in blocks:
+        # no valves: every pad of a gripper that is not switchable works, whatever its overlap
+        on[row : row + len(entry), : gripper.pad_count] = entry.pads_on | (not gripper.switchable)
+        row += len(entry)
+    matrices = np.concatenate([e.object_from_tcp for _, e, _ in blocks])
+    matrices[:, :3, 3] *= scale
     return GraspsFile(
         where,
         part,
         tuple(loaded),
-        np.concatenate(columns["index"]).astype(np.int64),
-        np.concatenate(columns["rank"]).astype(np.int64),
-        np.concatenate(columns["score"]).astype(np.float64),
-        np.concatenate(columns["matrix"]),
+        np.concatenate([np.full(len(e), i, np.int64) for i, e, _ in blocks]),
+        np.concatenate([e.ranks for _, e, _ in blocks]),
+        np.concatenate([e.scores for _, e, _ in blocks]),
+        matrices,
         on,
-        np.concatenate(columns["holds"]),
+        np.concatenate(
+            [np.array([-1 if h is None else int(h) for h in e.holds], np.int8) for _, e, _ in blocks]
+        ),
     )
 
 
-def _array(values: list, shape: tuple, *, where: str, key: str) -> np.ndarray:
-    try:
-        a = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError):
-        a = None
-    if a is None or a.shape[1:] != shape or not np.isfinite(a).all():
-        bad = 0
-        for i, v in enumerate(values):
-            try:
-                if np.asarray(v, dtype=np.float64).shape != shape or not np.isfinite(v).all():
-                    bad = i
-                    break
-            except (TypeError, ValueError):
-                bad = i
-                break
-        what = "a number" if shape == () else " x ".join(map(str, shape)) + " finite numbers"
-        raise InvalidInputError(f"{where}, grasp {bad}: `{key}` must be {what}")
-    return a
-
-
-def _check_part(part, part_doc: dict, *, scale: float, where: str, part_path: Path) -> None:
+def _check_part(part, doc, *, where: str, part_path: Path) -> None:
     """The part file must still be the one the grasps were made for."""
     lo, hi = part.bbox_mm
-    have = np.concatenate([lo, hi]) / scale
-    try:
-        want = np.array(list(part_doc["bbox_min"]) + list(part_doc["bbox_max"]), np.float64)
-    except (KeyError, TypeError, ValueError):
+    have = np.concatenate([lo, hi]) / doc.mm_per_unit
+    want = doc.part_bbox
+    if want is None:
         return  # an older or hand-made file: nothing to compare with
-    extent = max(1.0, float(np.abs(want).max()) if want.size else 1.0)
-    triangles = part_doc.get("triangles")
-    if (
-        want.shape != (6,)
-        or float(np.abs(have - want).max()) > 1e-6 * extent
-        or (isinstance(triangles, int) and triangles != len(part.triangles))
+    extent = max(1.0, float(np.abs(want).max()))
+    triangles = doc.part_triangles
+    if float(np.abs(have - want).max()) > 1e-6 * extent or (
+        triangles is not None and triangles != len(part.triangles)
     ):
         raise InvalidInputError(
             f"{where}: the part file {part_path} no longer matches its grasps (bounding box "
@@ -403,7 +229,10 @@ def load_scene(
     grippers : tuple of str, optional
         Only the grasps of grippers of these names.
     """
-    units, entries = read_poses(poses)
+    from ..document.poses import read_poses
+
+    poses_doc = read_poses(poses)
+    units, entries = poses_doc.units, poses_doc.entries
     points = read_scan(scan, units=scan_units or units)
     cache: dict[str, GraspsFile] = {}
     instances = []

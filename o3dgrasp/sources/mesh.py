@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._checks import readable_file
 from .._open3d import captured_native_output, import_open3d
 from ..errors import InvalidInputError, SourceError
 from . import Geometry, LoadOptions
@@ -32,20 +33,6 @@ from .headers import PlyList, ply_elements, read_ply
 __all__ = ["MESH_SUFFIXES", "MeshSource", "fan_triangles", "read_mesh"]
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
-
-
-def check_readable(path: str | os.PathLike[str]) -> Path:
-    """Raise :class:`SourceError` unless *path* is a non-empty, readable regular file."""
-    p = Path(path)
-    if not p.exists():
-        raise SourceError(f"{p}: no such file")
-    if not p.is_file():
-        raise SourceError(f"{p}: not a regular file")
-    if not os.access(p, os.R_OK):
-        raise SourceError(f"{p}: not readable (permission denied)")
-    if p.stat().st_size == 0:
-        raise SourceError(f"{p}: the file is empty")
-    return p
 
 
 def read_mesh(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +55,7 @@ def read_mesh(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
         Missing, unreadable, empty, corrupt or unsupported file; Open3D's own warning is
         quoted in the message instead of being printed on the console.
     """
-    p = check_readable(path)
+    p = readable_file(path)
     suffix = p.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise SourceError(

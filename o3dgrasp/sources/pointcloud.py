@@ -30,12 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import _checks
+from .._checks import readable_file
 from .._open3d import import_open3d
 from ..errors import InvalidInputError, SourceError
 from ..settings import UNITS_TO_MM, check_units
 from . import Geometry, LoadOptions
 from .headers import PcdError, PlyError, ply_elements, read_pcd, read_ply
-from .mesh import check_readable
 
 __all__ = ["CLOUD_SUFFIXES", "PointCloudSource", "points_to_geometry", "read_points"]
 
@@ -118,7 +118,7 @@ def read_points(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray | 
     SourceError
         Missing, unreadable, empty, truncated or corrupt file, or an unsupported suffix.
     """
-    p = check_readable(path)
+    p = readable_file(path)
     suffix = p.suffix.lower()
     if suffix == ".npy":
         return _read_npy(p), None

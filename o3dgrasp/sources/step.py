@@ -223,9 +223,9 @@ def declared_unit(text: bytes) -> DeclaredUnit | None | tuple[DeclaredUnit, ...]
 
 def _read_checked(path: Path) -> bytes:
     """The file's bytes after the checks that need no CAD kernel."""
-    from .mesh import check_readable
+    from .._checks import readable_file
 
-    data = check_readable(path).read_bytes()
+    data = readable_file(path).read_bytes()
     head = data[:4096].lstrip(b"\xef\xbb\xbf \t\r\n")
     if not head.upper().startswith(b"ISO-10303-21"):
         raise SourceError(f"{path}: not a STEP file (it does not start with ISO-10303-21;)")
