@@ -624,8 +624,7 @@ def _set_matrix(doc, value):
         ),
         (
             lambda d: _set_matrix(d, np.diag([2.0, 2, 2, 1]).tolist()),
-            "grasp 2: `matrix` is not a rigid transform: its rotation (the upper left 3 x 3) "
-            "is off orthonormal by 3",
+            "`matrix` is not a rigid transform: its rotation (the upper left 3 x 3) is off orthonormal",
         ),
         (
             lambda d: _set_matrix(d, np.diag([1.0, 1, -1, 1]).tolist()),

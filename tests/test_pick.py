@@ -21,12 +21,12 @@ import pytest
 from scipy.spatial import cKDTree
 
 from o3dgrasp._open3d import import_open3d
+from o3dgrasp.cli import main
+from o3dgrasp.errors import InvalidInputError
 from o3dgrasp.picking import BinScene, PickSettings, check_picks, load_scene
 from o3dgrasp.picking.checks import _placed, _stack, approach_distance_mm
 from o3dgrasp.picking.sensor import RangeImage, SensorView
 from o3dgrasp.picking.volumes import disc_points, pad_samples, sweep_rays
-from o3dgrasp.cli import main
-from o3dgrasp.errors import InvalidInputError
 from o3dgrasp.settings import Settings
 from o3dgrasp.testing import bins
 

@@ -182,8 +182,8 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
 
 def run(args: argparse.Namespace) -> int:
     from .._files import STDOUT, Outputs
-    from ..picking import check_picks, load_scene
     from ..document import picks_bytes
+    from ..picking import check_picks, load_scene
 
     settings = settings_from_args(args)
     to_stdout = args.out == STDOUT

@@ -25,8 +25,8 @@ import numpy as np
 from ._convert import length_factor, quaternions_xyzw, scaled
 
 if TYPE_CHECKING:
-    from . import ExportOptions
     from ..document.grasps import GraspsDocument, GripperGrasps
+    from . import ExportOptions
 
 __all__ = ["ROTATION_COLUMNS", "export", "rotation_columns"]
 

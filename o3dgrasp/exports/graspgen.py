@@ -30,8 +30,8 @@ import numpy as np
 from ._convert import length_factor, scaled
 
 if TYPE_CHECKING:
-    from . import ExportOptions
     from ..document.grasps import GraspsDocument, GripperGrasps
+    from . import ExportOptions
 
 __all__ = ["CUP_FROM_TCP", "export", "graspgen_document"]
 

@@ -23,8 +23,8 @@ from ..errors import InvalidInputError
 from ._convert import header, length_factor, pose_messages, scaled, yaml_bytes
 
 if TYPE_CHECKING:
-    from . import ExportOptions
     from ..document.grasps import GraspsDocument, GripperGrasps
+    from . import ExportOptions
 
 __all__ = ["export", "grasp_messages"]
 

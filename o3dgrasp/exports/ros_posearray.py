@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING
 from ._convert import header, length_factor, pose_messages, scaled, yaml_bytes
 
 if TYPE_CHECKING:
-    from . import ExportOptions
     from ..document.grasps import GraspsDocument, GripperGrasps
+    from . import ExportOptions
 
 __all__ = ["export", "pose_array"]
 
