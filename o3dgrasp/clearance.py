@@ -1,7 +1,7 @@
 """Whether the gripper's body clears the part: a max filter of a view's heights per element.
 
 Works on one view's image grid (row, col), heights in mm towards the viewer (the
-conventions of :mod:`~o3dgrasp.heatmaps`).  A body element (:mod:`~o3dgrasp.gripper_body`)
+conventions of :mod:`~o3dgrasp.heatmaps`).  A body element (:mod:`~o3dgrasp.gripper.body`)
 is a footprint kernel, TCP at its centre, and a lower face: its height above the contact
 plane.  With the TCP on an anchor pixel, the element collides when a part pixel under its
 footprint is higher than the anchor's height plus that lower face.

@@ -6,14 +6,13 @@ edge does not peel it off (docs/method.md, "Holding").
 
 - **Contact** (:mod:`~o3dgrasp.contact`): material within the gripper's compliance of the
   contact point's height.
-- **Seal** (vacuum): a pad seals when its open (uncovered) fraction is at most the
-  gripper's ``max_open_fraction`` and, for a rigid cup (``seal = "rim"``), its whole rim
-  is in contact.  A pad that does not seal holds nothing.  Each pad is taken to have its
-  own vacuum (an ejector or a check valve per cup): a leaking pad does not drain the
-  others.
-- **Force**: a sealed vacuum pad pulls vacuum x contact area x (1 - open_derating x open
-  fraction); a magnet its rated holding pressure x contact area (the rating assumes full
-  contact on steel thick enough to carry the flux).
+- **Seal and force**: the gripper's kind (:mod:`~o3dgrasp.gripper.kinds`) decides: a
+  vacuum pad seals when its open (uncovered) fraction is at most the gripper's
+  ``max_open_fraction`` and, for a rigid cup (``seal = "rim"``), its whole rim is in
+  contact, and then pulls vacuum x contact area x (1 - open_derating x open fraction); a
+  magnet pulls its rated holding pressure x contact area.  A pad that does not seal holds
+  nothing.  Each pad is taken to have its own vacuum (an ejector or a check valve per
+  cup): a leaking pad does not drain the others.
 - **Peel**: the load W at the centre of gravity, a horizontal distance d from the
   contact's centroid, turns the part about the contact's edge on its side, r from the
   centroid; the pads resist with F r, so ``peel_safety = F r / (W d)``.
@@ -43,7 +42,6 @@ __all__ = [
     "Load",
     "check_mass_for_safety",
     "holding",
-    "holding_force_n",
     "part_load",
     "part_mass_kg",
     "safety_factor",
@@ -146,18 +144,13 @@ def holding(
     on = fraction >= gripper.pad_min_overlap - 1e-9
     working = on if gripper.switchable else np.ones_like(on)
     area_mm2 = contact.pixels * px * px
-    if gripper.kind == "vacuum":
-        open_fraction = 1.0 - fraction
-        sealed = open_fraction <= gripper.max_open_fraction + 1e-9
-        if gripper.seal == "rim":
-            sealed &= contact.rim_pixels >= rim_px
-        derate = np.clip(1.0 - gripper.open_derating * open_fraction, 0.0, 1.0)
-        pad_force = np.where(sealed, holding_force_n(gripper, area_mm2) * derate, 0.0)
-        active = working & sealed
-    else:
-        sealed = None
-        pad_force = holding_force_n(gripper, area_mm2)
-        active = working & (contact.pixels > 0)
+    sealed, pad_force = gripper.kind.pad_holding(
+        gripper,
+        area_mm2=area_mm2,
+        open_fraction=1.0 - fraction,
+        rim_whole=contact.rim_pixels >= rim_px,
+    )
+    active = working & (contact.pixels > 0 if sealed is None else sealed)
     force = (pad_force * active).sum(axis=1)
     peel_lever = _peel_levers(contact, active, cog_offset_px=cog_offset_px, pixel_size_mm=px)
     any_active = active.any(axis=1)
@@ -215,16 +208,6 @@ def part_mass_kg(part: Part, *, density_g_cm3: float, mass_kg: float | None = No
     if part.volume_mm3 is None:
         return None
     return part.volume_mm3 * 1e-3 * density_g_cm3 * 1e-3  # mm3 -> cm3, g -> kg
-
-
-def holding_force_n(gripper: Gripper, contact_area_mm2: np.ndarray) -> np.ndarray:
-    """Holding force (N) for the given contact areas over material of the working pads."""
-    area = np.asarray(contact_area_mm2, dtype=np.float64)
-    if gripper.kind == "magnetic":
-        if gripper.holding_n_per_cm2 is None:
-            raise InvalidInputError(f"{gripper.path}: magnetic gripper without `holding_n_per_cm2`")
-        return gripper.holding_n_per_cm2 * area / 100.0  # mm2 -> cm2
-    return gripper.vacuum_kpa * 1e3 * area * 1e-6  # kPa -> Pa, mm2 -> m2
 
 
 def safety_factor(force_n: np.ndarray, weight_n: float, *, accel_m_s2: float) -> np.ndarray:

@@ -10,7 +10,7 @@ import pytest
 from o3dgrasp import InvalidInputError, generate_grasps
 from o3dgrasp.clearance import body_collisions
 from o3dgrasp.gripper import Gripper, Pad, angle_plan, gripper_from_dict, load_gripper
-from o3dgrasp.gripper_body import body_footprints, body_plan
+from o3dgrasp.gripper.body import body_footprints, body_plan
 from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part
 from o3dgrasp.settings import Settings

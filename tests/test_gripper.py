@@ -63,11 +63,11 @@ def test_rotated_rectangle_pad():
 
 def test_sample_grippers_load():
     cups = load_gripper(SAMPLES / "cups_4.toml")
-    assert cups.kind == "vacuum" and len(cups.pads) == 4
+    assert cups.kind.name == "vacuum" and len(cups.pads) == 4
     fp = cups.footprint(1.0)
     np.testing.assert_array_equal(fp, fp[::-1, ::-1])  # the 2 x 2 array is point-symmetric
     magnet = load_gripper(SAMPLES / "magnet_rect.toml")
-    assert magnet.kind == "magnetic" and magnet.footprint(1.0).sum() == 800
+    assert magnet.kind.name == "magnetic" and magnet.footprint(1.0).sum() == 800
     assert load_gripper(SAMPLES / "pad_small.toml").name == "pad_small"
 
 

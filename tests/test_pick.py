@@ -407,7 +407,7 @@ def test_the_swept_volume():
     assert np.allclose(rays.start_mm, 50.0) and np.allclose(rays.length_mm, 47.5)
     assert np.hypot(rays.xy[:, 0], rays.xy[:, 1]).max() == pytest.approx(cups.radius_mm)
 
-    from o3dgrasp.gripper_body import BodyElement
+    from o3dgrasp.gripper.body import BodyElement
 
     holder = BodyElement("cylinder", 10.0, 40.0, diameter_mm=62.0)  # a holder above the cups
     rays = sweep_rays(replace(cups, body=(holder,)), approach_mm=50.0, clearance_mm=2.5)

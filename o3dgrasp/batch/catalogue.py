@@ -169,8 +169,8 @@ def read_catalogue(
         return Catalogue(text, "folder", tuple(_folder_entries(p, wanted, exclude)))
     if not p.exists():
         raise SourceError(f"{text}: no such catalogue (a folder of parts or a .csv/.toml manifest)")
-    kind = p.suffix.lower().lstrip(".")
-    if kind not in ("csv", "toml"):
+    suffix = p.suffix.lower().lstrip(".")
+    if suffix not in ("csv", "toml"):
         raise InvalidInputError(
             f"{text}: a catalogue is a folder of parts or a manifest (.csv or .toml), "
             f"not {p.suffix or 'a file without suffix'!r}"
@@ -181,10 +181,10 @@ def read_catalogue(
         raise SourceError(
             f"{text}: cannot be read ({exc.strerror or type(exc).__name__})"
         ) from None
-    rows = _csv_rows(raw, where=text) if kind == "csv" else _toml_rows(raw, where=text)
+    rows = _csv_rows(raw, where=text) if suffix == "csv" else _toml_rows(raw, where=text)
     if not rows:
         raise InvalidInputError(f"{text}: the manifest lists no parts")
-    return Catalogue(text, kind, tuple(_manifest_entries(p, rows)))
+    return Catalogue(text, suffix, tuple(_manifest_entries(p, rows)))
 
 
 # ---------------------------------------------------------------- folders

@@ -156,7 +156,7 @@ def _header(result: GraspResult) -> dict:
         "grippers": [
             {
                 "name": r.gripper.name,
-                "kind": r.gripper.kind,
+                "kind": r.gripper.kind.name,
                 "path": r.gripper.path,
                 "selection_score": r.selection_score,
                 "symmetry_deg": r.symmetry_deg,

@@ -39,20 +39,20 @@ ROTATION_COLUMNS = {
 }
 
 
-def rotation_columns(rotations: np.ndarray, kind: str) -> np.ndarray:
-    """(N, 3) rotation matrices as the (N, k) columns of *kind* (:data:`ROTATION_COLUMNS`)."""
+def rotation_columns(rotations: np.ndarray, rotation: str) -> np.ndarray:
+    """(N, 3) rotation matrices as the (N, k) columns of *rotation* (:data:`ROTATION_COLUMNS`)."""
     from scipy.spatial.transform import Rotation
 
     if len(rotations) == 0:
-        return np.zeros((0, len(ROTATION_COLUMNS[kind])))
+        return np.zeros((0, len(ROTATION_COLUMNS[rotation])))
     poses = np.zeros((len(rotations), 4, 4))
     poses[:, :3, :3] = rotations
-    if kind == "quat-xyzw":
+    if rotation == "quat-xyzw":
         return quaternions_xyzw(poses)
-    if kind == "quat-wxyz":
+    if rotation == "quat-wxyz":
         return quaternions_xyzw(poses)[:, [3, 0, 1, 2]]
     r = Rotation.from_matrix(rotations)
-    if kind == "rotvec":
+    if rotation == "rotvec":
         return r.as_rotvec() + 0.0
     with warnings.catch_warnings():  # gimbal lock (B = ±90°): scipy sets C = 0, as documented
         warnings.simplefilter("ignore", UserWarning)

@@ -10,7 +10,7 @@ The volume a grasp must find free is the gripper's body swept along its straight
 * a gripper without ``[[body]]`` elements is a cylinder around the approach axis, of its
   outline radius (the farthest contact point), from the contact plane up to the approach
   distance: the body at the grasp and the pads' path from the pre-grasp in one;
-* with ``[[body]]`` elements (:mod:`o3dgrasp.gripper_body`: each a cylinder, box or a
+* with ``[[body]]`` elements (:mod:`o3dgrasp.gripper.body`: each a cylinder, box or a
   mesh's height band from ``z_min`` to ``z_max``), each element swept from the
   pre-grasp, away distances ``[z_min, z_max + approach]``, and the contact surface's
   outline cylinder from the pre-grasp, ``[0, approach]``.

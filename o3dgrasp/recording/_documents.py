@@ -61,7 +61,7 @@ def gripper_summary(r: GripperResult) -> str:
     lines = [
         f"# Gripper {g.name}",
         "",
-        f"- kind: {g.kind}; compliance {g.compliance_mm:g} mm; file `{g.path}`",
+        f"- kind: {g.kind.name}; compliance {g.compliance_mm:g} mm; file `{g.path}`",
         (
             f"- footprint b_g: {r.footprint.shape[0]} x {r.footprint.shape[1]} pixels, "
             f"{int(np.count_nonzero(r.footprint))} contact pixels"
@@ -107,7 +107,7 @@ def selection_document(result: GraspResult) -> str:
         best = f"{r.grasps[0].score:.4f}" if r.grasps else "-"
         mark = " (selected)" if i == 1 else ""
         lines.append(
-            f"| {i} | {r.gripper.name}{mark} | {r.gripper.kind} | {r.selection_score:.4f} "
+            f"| {i} | {r.gripper.name}{mark} | {r.gripper.kind.name} | {r.selection_score:.4f} "
             f"| {len(r.grasps)} | {best} | {r.note or ''} |"
         )
     return "\n".join(lines) + "\n"

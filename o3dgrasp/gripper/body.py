@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _checks
-from .errors import InvalidInputError
+from .. import _checks
+from ..errors import InvalidInputError
 
 __all__ = [
     "DEFAULT_BAND_MM",
@@ -42,8 +42,11 @@ _KEYS = {
     "box": {"shape", "width", "height", "angle", "x", "y", "z_min", "z_max"},
     "mesh": {"shape", "mesh", "mesh_units", "band"},
 }
-# Must equal gripper._TIE_SHIFT: body and pads are rasterised by the same rule.
-_TIE_SHIFT = 1e-7
+# Pixel centres exactly on an edge are decided as if shifted by this fraction of a pixel
+# along the gripper's +x and +y (the half-open rule): body and pads (pads.py) share it, so
+# that a 40 x 20 mm rectangle covers exactly 800 pixels at 1 mm and touching pads never
+# share a pixel.
+TIE_SHIFT = 1e-7
 # A mesh's footprint is sampled on a grid of at most this many cells along its longer side.
 _MESH_GRID_CELLS = 400
 # Heights below the contact plane a mesh may reach by rounding (mm).
@@ -140,7 +143,7 @@ def body_footprints(
     offsets = np.arange(-k, k + 1) * pixel_size_mm
     dx, dy = np.meshgrid(offsets, offsets)
     c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
-    tie = _TIE_SHIFT * pixel_size_mm
+    tie = TIE_SHIFT * pixel_size_mm
     gx, gy = dx * c + dy * s + tie, dx * s - dy * c + tie
     return np.stack([e.contains(gx, gy) for e in elements])
 
@@ -264,8 +267,8 @@ def _solid(shape: str, table: dict, *, path: str, where: str) -> BodyElement:
 
 def _mesh_bands(table: dict, *, path: str, where: str) -> list[BodyElement]:
     """A mesh element as its height bands, each the footprint it adds to the ones below."""
-    from .part import make_part
-    from .sources.mesh import read_mesh
+    from ..part import make_part
+    from ..sources.mesh import read_mesh
 
     name = table.get("mesh")
     if not isinstance(name, str):
@@ -331,7 +334,7 @@ def _solid_cells(v: np.ndarray, t: np.ndarray) -> _SolidCells:
     (an open mesh, a crossing on an edge) is taken as solid from its first crossing to
     its last.  Heights are above the contact plane (-z).
     """
-    from ._open3d import import_open3d
+    from .._open3d import import_open3d
 
     o3d = import_open3d()
     lo, hi = v[:, :2].min(axis=0), v[:, :2].max(axis=0)
