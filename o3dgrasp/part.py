@@ -285,7 +285,7 @@ def load_bodies(
     """Every body of a part file, each as its own :class:`Part`, largest first.
 
     The file is read as :func:`load_part` reads it (same parameters) and split into its
-    bodies (:mod:`o3dgrasp.bodies`): a STEP file's parts (and the solids inside each),
+    bodies (:mod:`o3dgrasp.sources.bodies`): a STEP file's parts (and the solids inside each),
     a mesh file's connected pieces; a piece inside another is part of it. A one-sided
     scan is never split.
 
@@ -379,7 +379,7 @@ def _read(path, *, units, source, pixel_size_mm, options):
 
 def _bodies(geometry, *, path: str) -> list[Body]:
     """The geometry's bodies as parts (one part, unchanged, when it holds one)."""
-    from .bodies import split_bodies
+    from .sources.bodies import split_bodies
 
     units = geometry.units or "mm"
     vertices, triangles = _checked_mesh(geometry.vertices, geometry.triangles, path=path)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from o3dgrasp.bodies import split_bodies
 from o3dgrasp.cli import main
 from o3dgrasp.errors import InvalidInputError
 from o3dgrasp.part import _bodies, load_bodies, load_part, make_part
 from o3dgrasp.sources import Geometry
+from o3dgrasp.sources.bodies import split_bodies
 from o3dgrasp.testing import shapes
 
 from .conftest import write_mesh

@@ -10,7 +10,7 @@ import pytest
 from o3dgrasp import InvalidInputError, Settings, SourceError, generate_grasps, load_part
 from o3dgrasp.part import make_part
 from o3dgrasp.projection import project_part, view_frame
-from o3dgrasp.sources import _levels as lv
+from o3dgrasp.sources.pointcloud import _levels as lv
 from o3dgrasp.sources.pointcloud import point_spacing_mm, points_to_geometry, read_points
 from o3dgrasp.testing import shapes
 from o3dgrasp.testing.scans import synthetic_scan, write_cloud

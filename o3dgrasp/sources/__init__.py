@@ -114,7 +114,7 @@ class Geometry:
     bodies : tuple of (str, (K,) int64)
         Named parts the file holds (a STEP assembly's parts): each name with the rows of
         ``triangles`` that make it. Empty: the mesh is split into its connected bodies
-        (:mod:`o3dgrasp.bodies`).
+        (:mod:`o3dgrasp.sources.bodies`).
     plane_normals : (M, 3) float64 or None
         For triangles on a planar CAD face, the face's exact outward unit normal; NaN rows
         for the others (curved faces). None when the source knows no faces.

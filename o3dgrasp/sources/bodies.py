@@ -256,7 +256,7 @@ class _Surface:
     of three rays (a ray that grazes an edge is outvoted)."""
 
     def __init__(self, vertices: np.ndarray, tri: np.ndarray) -> None:
-        from ._open3d import import_open3d
+        from .._open3d import import_open3d
 
         self._o3d = o3d = import_open3d()
         used, local = np.unique(tri.reshape(-1), return_inverse=True)

@@ -1,7 +1,7 @@
 """The height field's grid: square cells in the scan's own plane, and the points in it.
 
 The grid's axes *a*, *b* lie along the sides of the points' minimum-area rectangle (found
-by :func:`o3dgrasp.sources.heightfield.heightfield_mesh`); the grid is centred on the
+by :func:`o3dgrasp.sources.pointcloud.heightfield.heightfield_mesh`); the grid is centred on the
 rectangle, so it is fixed to the part and moves with it.  Cell ``(i, j)`` spans
 ``a0 + [i, i + 1) * cell_mm`` along *a* and ``b0 + [j, j + 1) * cell_mm`` along *b*.
 

@@ -3,7 +3,7 @@
 A scan is read in the file's own frame and units, checked (empty, NaN/inf, too sparse
 for the pixel size), cleaned of statistical outliers (Open3D), given normals oriented
 towards the sensor (Open3D), and triangulated as a height field over its own plane
-(:mod:`o3dgrasp.sources.heightfield`), so the existing ray caster projects it like any
+(:mod:`o3dgrasp.sources.pointcloud.heightfield`), so the existing ray caster projects it like any
 mesh.  The returned geometry is marked as seen from the sensor's side
 (:attr:`o3dgrasp.part.Part.seen_from`): only the view facing the sensor is used.
 
@@ -29,13 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import _checks
-from .._checks import readable_file
-from .._open3d import import_open3d
-from ..errors import InvalidInputError, SourceError
-from ..settings import UNITS_TO_MM, check_units
-from . import Geometry, LoadOptions
-from .headers import PcdError, PlyError, ply_elements, read_pcd, read_ply
+from ... import _checks
+from ..._checks import readable_file
+from ..._open3d import import_open3d
+from ...errors import InvalidInputError, SourceError
+from ...settings import UNITS_TO_MM, check_units
+from .. import Geometry, LoadOptions
+from ..headers import PcdError, PlyError, ply_elements, read_pcd, read_ply
 
 __all__ = ["CLOUD_SUFFIXES", "PointCloudSource", "points_to_geometry", "read_points"]
 

@@ -11,9 +11,9 @@ plane through its points.
   surface in a window around it, sized to keep the noise tilt of a quad (a grasp's
   approach) near half a degree.
 
-:func:`fit_surfaces` does both for :func:`o3dgrasp.sources.heightfield.heightfield_mesh`,
+:func:`fit_surfaces` does both for :func:`o3dgrasp.sources.pointcloud.heightfield.heightfield_mesh`,
 which lays the grid, finds the part's outline and builds the quads.  Everything here is
-in millimetres, in the grid's axes (:mod:`o3dgrasp.sources._grid`).
+in millimetres, in the grid's axes (:mod:`o3dgrasp.sources.pointcloud._grid`).
 """
 
 from __future__ import annotations

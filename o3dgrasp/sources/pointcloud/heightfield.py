@@ -3,7 +3,7 @@
 The points are binned into a square grid in the scan's own plane (normal to its dominant
 surface normal, the *height axis*, which points towards the sensor), with the grid's
 axes along the sides of the points' minimum-area rectangle and centred on it, so the
-grid is fixed to the part and moves with it (:mod:`o3dgrasp.sources._grid`).  Each cell
+grid is fixed to the part and moves with it (:mod:`o3dgrasp.sources.pointcloud._grid`).  Each cell
 on the part becomes one quad (two triangles); nothing is built over the other cells, so
 the part's holes stay open.
 
@@ -12,7 +12,7 @@ the part's holes stay open.
   outline has no bias; sampling dropouts narrower than two spacings are filled, stray
   pieces smaller than 1 % of the part dropped.
 * Levels, heights and slopes: each cell's level, its surface and the plane through its
-  points (:mod:`o3dgrasp.sources._levels`).
+  points (:mod:`o3dgrasp.sources.pointcloud._levels`).
 * Quads: each cell's quad lies in its plane, so a ray through the pixel centre gets the
   same height and normal whichever of its two triangles it hits.  Across a step a
   vertical wall joins the two cells' edges.  The sensor never saw the walls; they keep
@@ -97,7 +97,7 @@ def heightfield_mesh(
     -------
     HeightField
     """
-    from ..frames import min_area_rectangle_axis
+    from ...frames import min_area_rectangle_axis
 
     p = np.asarray(points_mm, dtype=np.float64)
     h = np.asarray(height_axis, dtype=np.float64)
@@ -272,7 +272,7 @@ def _kept_pieces(occupied: np.ndarray) -> np.ndarray:
 def _mesh(surfaces: Surfaces, grid: Grid) -> tuple[np.ndarray, np.ndarray]:
     """One planar quad per cell on the part, and walls at steps.
 
-    Each quad lies in its cell's fitted plane (:func:`o3dgrasp.sources._levels.fit_surfaces`),
+    Each quad lies in its cell's fitted plane (:func:`o3dgrasp.sources.pointcloud._levels.fit_surfaces`),
     so both triangles share one normal: a ray through the pixel centre, which lies on the
     quad's diagonal, gets the same height and normal whichever triangle it hits.  Cells of
     one surface meet along their edges up to the curvature (hundredths of a millimetre,
