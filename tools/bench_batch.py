@@ -66,8 +66,8 @@ def batch_loop_worker(pixel_mm: float) -> dict:
     `o3dgrasp batch` makes (JSON, index picture), imports included as a worker's are."""
     t0 = time.perf_counter()
     from o3dgrasp._files import write_atomic
-    from o3dgrasp.cli.batch import render_part
     from o3dgrasp.gripper import load_gripper
+    from o3dgrasp.outputs import render_part
     from o3dgrasp.part import load_part
     from o3dgrasp.pipeline import generate_grasps
     from o3dgrasp.settings import Settings
@@ -89,7 +89,7 @@ def batch_api_worker(pixel_mm: float) -> dict:
     same catalogue through `run_catalogue` on a 1-worker cluster, files written."""
     from o3dgrasp.batch import CatalogueWriter, ClusterOptions, Engine, run_catalogue
     from o3dgrasp.batch.engine import Call
-    from o3dgrasp.cli.batch import render_part
+    from o3dgrasp.outputs import render_part
     from o3dgrasp.settings import Settings
 
     t0 = time.perf_counter()

@@ -13,14 +13,14 @@ One module per job:
   ``index.html`` page, and the output folder (:class:`CatalogueWriter`).
 
 Outputs (the JSON document, pictures, recordings) are drawn by a render function the
-caller passes; ``o3dgrasp batch`` passes :func:`o3dgrasp.cli.batch.render_part`.
+caller passes; ``o3dgrasp batch`` passes :func:`o3dgrasp.outputs.render_part`.
 The names load lazily, so importing this package imports neither Dask nor Open3D.
 
 Examples
 --------
 >>> from o3dgrasp import Settings
 >>> from o3dgrasp.batch import ClusterOptions, run_catalogue
->>> from o3dgrasp.cli.batch import render_part   # JSON bytes + index picture
+>>> from o3dgrasp.outputs import render_part   # JSON bytes + index picture
 >>> for outcome in run_catalogue("samples/parts", ["samples/grippers/pad_small.toml"],
 ...                              Settings(pixel_size_mm=2), render=render_part,
 ...                              cluster=ClusterOptions(workers=2)):  # doctest: +SKIP

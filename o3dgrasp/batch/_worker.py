@@ -21,7 +21,8 @@ import threading
 _MODULES = (
     "o3dgrasp.part",
     "o3dgrasp.pipeline",
-    "o3dgrasp.document",
+    "o3dgrasp.outputs",
+    "o3dgrasp.document.grasps",
     "matplotlib.figure",
     "matplotlib.backends.backend_agg",
 )

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import html
 from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING
 from urllib.parse import quote
 
 from .summary import STATUSES, SummaryRow
 
-__all__ = ["index_html"]
+if TYPE_CHECKING:
+    from .write import CatalogueWriter
+
+__all__ = ["index_html", "write_index"]
 
 _STYLE = """
 :root { --ink:#1d2733; --muted:#5b6b7d; --line:#dde3ea; --ok:#2f855a; --failed:#c53030;
@@ -128,3 +132,33 @@ def index_html(
         )
     parts.append("</tbody></table></main></body></html>\n")
     return "\n".join(parts).encode("utf-8")
+
+
+def write_index(
+    writer: CatalogueWriter, rows: Sequence[SummaryRow], *, catalogue: str, settings: dict
+) -> None:
+    """Write the summary of a run (``catalogue.csv``, ``catalogue.json``) and its index
+    page, whose rows show each part's picture and link its outputs that exist."""
+
+    def picture(row):
+        rel = writer.relative("picture", row.part)
+        return rel if row.ok and (writer.root / rel).exists() else None
+
+    def links(row):
+        out = {}
+        for output, label in (("json", "JSON"), ("report", "report"), ("rrd", "recording")):
+            rel = writer.relative(output, row.part)
+            if row.ok and (writer.root / rel).exists():
+                out[label] = rel + ("/" if output == "report" else "")
+        return out
+
+    grid = settings["grid"]
+    notes = [
+        f"catalogue {catalogue}",
+        (
+            f"pixel {settings['pixel_size']:g} mm, grid {grid[0]:g} x {grid[1]:g} mm, "
+            f"views {settings['views']}"
+        ),
+    ]
+    page = index_html(rows, title="o3dgrasp catalogue", notes=notes, picture=picture, links=links)
+    writer.write_summary(rows, catalogue=catalogue, settings=settings, index_html=page)

@@ -148,3 +148,19 @@ def read_summary(path: str | os.PathLike[str]) -> list[SummaryRow]:
     except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
         _log.warning("%s: not read (%s); every part is computed again", p, exc)
         return []
+
+
+def summary_rows(done: Iterable, catalogue, *, broken: str = "") -> list[SummaryRow]:
+    """The rows of a run's outcomes in catalogue order; with *broken* (why the run
+    stopped), a failed row for each part never done."""
+    done = list(done)
+    ordered = sorted(done, key=lambda o: (o.index, o.body_index))
+    rows = [o.row for o in ordered]
+    if broken:
+        seen = {o.index for o in done}
+        rows += [
+            SummaryRow(e.name, e.path, e.body or "", "failed", error=broken)
+            for i, e in enumerate(catalogue.parts)
+            if i not in seen
+        ]
+    return rows

@@ -5,7 +5,7 @@ disk), writes them to a temporary file of the same name for the loaders, which n
 path, and reads the part as ``o3dgrasp grasp`` does, with the catalogue's path string as
 the part's path, so that its JSON document names the catalogue's file.  A file of several
 bodies gives one result per body.  Outputs are drawn by the *render* function the caller
-passes (the JSON, pictures, a recording: :mod:`o3dgrasp.cli.batch`); this module knows
+passes (the JSON, pictures, a recording: :func:`o3dgrasp.outputs.render_part`); this module knows
 none of them.
 
 Heavy modules (Open3D, the pipeline) are imported on a worker's first part and stay

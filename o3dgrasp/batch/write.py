@@ -21,7 +21,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
 from .._files import Outputs
-from ..errors import SourceError
+from ..errors import O3dGraspError, SourceError
 from .summary import SummaryRow, summary_csv, summary_json
 
 __all__ = ["LAYOUT", "CatalogueWriter"]
@@ -115,6 +115,20 @@ class CatalogueWriter:
                 written.append(target)
             out.commit()
         return written
+
+    def write_outcome(self, outcome, *, inputs: Iterable[str] = ()):
+        """Write an outcome's files and let their bytes go; a part whose files cannot be
+        written becomes a failed row (the batch goes on)."""
+        import dataclasses
+
+        if not outcome.files:
+            return outcome
+        try:
+            self.write_part(outcome.row.part, outcome.files, inputs=inputs)
+        except O3dGraspError as exc:
+            row = dataclasses.replace(outcome.row, status="failed", error=str(exc), digest="")
+            return dataclasses.replace(outcome, row=row, files={})
+        return dataclasses.replace(outcome, files={})
 
     def write_summary(
         self,

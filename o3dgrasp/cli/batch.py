@@ -1,10 +1,10 @@
 """``o3dgrasp batch``: every part of a catalogue, on this machine's cores or a Dask cluster.
 
-The engine is :mod:`o3dgrasp.batch`; this module parses the options, says what each part's
-worker draws (:func:`render_part`: the JSON document exactly as ``o3dgrasp grasp --out``
-writes it, the index picture, ``--report`` PNGs, a ``--rrd`` recording), writes what
-comes back, shows progress and maps the outcome to an exit code (0: every part ok,
-1: a part failed, 2: bad arguments, 130: interrupted).
+The engine is :mod:`o3dgrasp.batch`; each part's worker draws its outputs with
+:func:`o3dgrasp.outputs.render_part` (the JSON document exactly as ``o3dgrasp grasp
+--out`` writes it, the index picture, ``--report`` PNGs, a ``--rrd`` recording).  This
+module parses the options, runs the catalogue, shows progress and maps the outcome to an
+exit code (0: every part ok, 1: a part failed, 2: bad arguments, 130: interrupted).
 """
 
 from __future__ import annotations
@@ -141,65 +141,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run_batch)
 
 
-# ---------------------------------------------------------------- on the workers
-
-
-def _top_view(result) -> str | None:
-    """The view the index shows: the top (+z) when kept, else the first kept view."""
-    views = [m.view for m in result.selected.heatmaps]
-    if not views:
-        return None
-    return "+z" if "+z" in views else views[0]
-
-
-#: The index page's pictures are thumbnails: drawn at half the report's resolution, they
-#: cost a quarter of its time.
-INDEX_DPI = 55
-
-
-def render_part(
-    result, *, picture: bool = True, report: bool = False, rrd: bool = False, rrd_grasps: int = 20
-) -> dict:
-    """What a worker sends back for one part: output kind -> bytes (a folder: {name: bytes}).
-
-    ``json``: the document, byte for byte what ``o3dgrasp grasp --out`` writes;
-    ``picture``: the selected gripper's grasps in the top view (:func:`_top_view`),
-    for the index; ``report``: :func:`o3dgrasp.figures.report_pngs`; ``rrd``: the
-    recording of :func:`o3dgrasp.recording.log_result`.
-    """
-    from ..document import document_bytes
-
-    out: dict = {"json": document_bytes(result)}
-    view = _top_view(result) if picture else None
-    if view is not None:
-        from ..figures import grasps_png
-
-        out["picture"] = grasps_png(result, result.selected, view, label_up_to=10, dpi=INDEX_DPI)
-    if report:
-        from ..figures import report_pngs
-
-        out["report"] = report_pngs(result)
-    if rrd:
-        out["rrd"] = _recording(result, detailed_grasps=rrd_grasps)
-    return out
-
-
-def _recording(result, *, detailed_grasps: int) -> bytes:
-    """The result's recording as bytes (the worker writes it into a temporary folder)."""
-    import tempfile
-    from pathlib import Path
-
-    from .._files import Outputs
-    from ..recording import log_result, open_recording
-
-    with tempfile.TemporaryDirectory(prefix="o3dgrasp-rrd-") as tmp, Outputs() as outputs:
-        target = outputs.file(Path(tmp) / "part.rrd", "--rrd")
-        with open_recording(outputs, target) as rec:
-            log_result(result, rec, detailed_grasps=detailed_grasps)
-        outputs.commit()
-        return target.read_bytes()
-
-
 # ---------------------------------------------------------------- on the client
 
 
@@ -253,10 +194,12 @@ class _Progress:
 def run_batch(args: argparse.Namespace) -> int:
     from ..batch.catalogue import read_catalogue
     from ..batch.engine import ClusterOptions
+    from ..batch.index import write_index
     from ..batch.run import run_catalogue, skip_current
-    from ..batch.summary import read_summary
+    from ..batch.summary import read_summary, summary_rows
     from ..batch.write import CatalogueWriter
     from ..figures import is_report_file, require_matplotlib
+    from ..outputs import render_part
     from ..settings import describe
 
     t0 = time.monotonic()
@@ -279,10 +222,10 @@ def run_batch(args: argparse.Namespace) -> int:
             text = text.replace(f"`{name}`", f"`--{name.replace('_', '-')}`")
         raise InvalidInputError(text) from None
     require_matplotlib()  # the index pictures
-    kinds = ("json", *(("report",) if args.report else ()), *(("rrd",) if args.rrd else ()))
+    wanted = ("json", *(("report",) if args.report else ()), *(("rrd",) if args.rrd else ()))
     writer = CatalogueWriter(
         args.out_dir,
-        kinds=kinds,
+        kinds=wanted,
         replaceable=is_report_file,
         inputs=[args.catalogue, *args.gripper],
     )
@@ -315,7 +258,7 @@ def run_batch(args: argparse.Namespace) -> int:
     broken = ""
     try:
         for outcome in outcomes:
-            outcome = _write(writer, outcome, inputs=[outcome.row.file])
+            outcome = writer.write_outcome(outcome, inputs=[outcome.row.file])
             for line in outcome.warnings:
                 _log.warning("%s", line)
             done.append(outcome)
@@ -330,8 +273,8 @@ def run_batch(args: argparse.Namespace) -> int:
         broken = f"the batch stopped: {type(exc).__name__}: {' '.join(str(exc).split())}"
     finally:
         progress.close()
-    rows = _rows(done, catalogue, broken=broken)
-    _write_summary(writer, rows, catalogue=catalogue.location, settings=describe(settings))
+    rows = summary_rows(done, catalogue, broken=broken)
+    write_index(writer, rows, catalogue=catalogue.location, settings=describe(settings))
     outcomes.close()  # stops the cluster (already stopped when the loop ended by itself)
     if not args.quiet:
         _print_summary(rows, args, seconds=time.monotonic() - t0, interrupted=interrupted)
@@ -339,63 +282,6 @@ def run_batch(args: argparse.Namespace) -> int:
         print("o3dgrasp: interrupted; the summary lists the parts done", file=sys.stderr)
         return 130
     return 1 if any(r.status == "failed" for r in rows) else 0
-
-
-def _write(writer, outcome, *, inputs):
-    """Write an outcome's files; a part whose files cannot be written becomes failed."""
-    import dataclasses
-
-    if not outcome.files:
-        return outcome
-    try:
-        writer.write_part(outcome.row.part, outcome.files, inputs=inputs)
-    except O3dGraspError as exc:
-        row = dataclasses.replace(outcome.row, status="failed", error=str(exc), digest="")
-        return dataclasses.replace(outcome, row=row, files={})
-    return dataclasses.replace(outcome, files={})  # written: let the bytes go
-
-
-def _rows(done: list, catalogue, *, broken: str) -> list:
-    """The summary rows in catalogue order; with *broken*, the parts never done as failed."""
-    from ..batch.summary import SummaryRow
-
-    ordered = sorted(done, key=lambda o: (o.index, o.body_index))
-    rows = [o.row for o in ordered]
-    if broken:
-        seen = {o.index for o in done}
-        rows += [
-            SummaryRow(e.name, e.path, e.body or "", "failed", error=broken)
-            for i, e in enumerate(catalogue.parts)
-            if i not in seen
-        ]
-    return rows
-
-
-def _write_summary(writer, rows, *, catalogue: str, settings: dict) -> None:
-    from ..batch.index import index_html
-
-    def picture(row):
-        rel = writer.relative("picture", row.part)
-        return rel if row.ok and (writer.root / rel).exists() else None
-
-    def links(row):
-        out = {}
-        for kind, label in (("json", "JSON"), ("report", "report"), ("rrd", "recording")):
-            rel = writer.relative(kind, row.part)
-            if row.ok and (writer.root / rel).exists():
-                out[label] = rel + ("/" if kind == "report" else "")
-        return out
-
-    grid = settings["grid"]
-    notes = [
-        f"catalogue {catalogue}",
-        (
-            f"pixel {settings['pixel_size']:g} mm, grid {grid[0]:g} x {grid[1]:g} mm, "
-            f"views {settings['views']}"
-        ),
-    ]
-    page = index_html(rows, title="o3dgrasp catalogue", notes=notes, picture=picture, links=links)
-    writer.write_summary(rows, catalogue=catalogue, settings=settings, index_html=page)
 
 
 def _print_summary(rows, args, *, seconds: float, interrupted: bool) -> None:

@@ -95,9 +95,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .._files import STDOUT, Outputs
-    from ..document import document_bytes, result_to_dict
+    from ..document import result_to_dict
     from ..gripper import load_gripper
     from ..holding import check_mass_for_safety
+    from ..outputs import render_part
     from ..part import load_part
     from ..pipeline import generate_grasps
 
@@ -147,13 +148,10 @@ def run(args: argparse.Namespace) -> int:
             _log.info("recording: logged and closed in %.3f s", time.perf_counter() - t0)
         else:
             result = generate_grasps(part, grippers, settings)
-        pictures = {}
+        files = render_part(result, picture=False, report=report is not None)
         if report is not None:
-            from ..figures import report_pngs
-
-            pictures = report_pngs(result)
-            outputs.stage_folder(report, pictures)
-        data = document_bytes(result)
+            outputs.stage_folder(report, files["report"])
+        data = files["json"]
         if out is not None:
             outputs.stage(out, data)
         outputs.commit()
@@ -170,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
         if args.rrd:
             print(f"wrote {args.rrd}; look at every step with: {_viewer()} {args.rrd}", file=say)
         if args.report:
-            print(f"wrote {len(pictures)} PNGs to {args.report}", file=say)
+            print(f"wrote {len(files['report'])} PNGs to {args.report}", file=say)
     return 0
 
 

@@ -47,7 +47,7 @@ def default_blueprint(result: GraspResult, *, root: str = "/"):
         rrb.TextLogView(origin=p("log"), name="Steps"),
     )
     left = rrb.Vertical(scene, docs, row_shares=[3, 1])
-    top = _top_view(result)
+    top = layout_view(result)
     if top is None:
         layout = left
     else:
@@ -79,7 +79,7 @@ def default_blueprint(result: GraspResult, *, root: str = "/"):
     )
 
 
-def _top_view(result: GraspResult) -> str | None:
+def layout_view(result: GraspResult) -> str | None:
     """The view the default layout shows: +z (the principal top) if kept, else the largest."""
     kept = [v for v in result.views if v.kept]
     if not kept:
