@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -18,7 +18,15 @@ from . import _checks
 from .errors import InvalidInputError
 from .settings import UNITS_TO_MM, check_units
 
-__all__ = ["Body", "Part", "load_bodies", "load_part", "make_part", "mesh_properties"]
+__all__ = [
+    "Body",
+    "Part",
+    "PartRequest",
+    "load_bodies",
+    "load_part",
+    "make_part",
+    "mesh_properties",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -274,18 +282,112 @@ class Body:
         return f"{self.index}{name} ({extent} {self.part.units}, {kind})"
 
 
+@dataclass(frozen=True, slots=True)
+class PartRequest:
+    """Which part to load and how: everything :func:`load_part` needs, checked once.
+
+    Attributes
+    ----------
+    path : str
+        The part file.
+    units : {"mm", "m", "in"} or None
+        The file's length unit; None: the unit a STEP file declares, else mm.
+    source : str or None
+        The geometry source to read it with (``o3dgrasp sources``); None: the first that
+        accepts the file.
+    options : dict
+        Source-specific options (``--source-option KEY=VALUE``); given as a mapping or as
+        (key, value) pairs, in which a key may appear once.
+    body : str, int or None
+        Which body of a file with several: its name or its index (from 1).
+    pixel_size_mm : float
+        The pixel the part will be projected at (a point cloud is resolved at it).
+
+    Raises
+    ------
+    InvalidInputError
+        A field that is not what it must be, named in one line.
+    """
+
+    path: str
+    units: str | None = None
+    source: str | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
+    body: str | int | None = None
+    pixel_size_mm: float = 1.0
+
+    def __post_init__(self) -> None:
+        def put(name: str, value) -> None:
+            object.__setattr__(self, name, value)
+
+        try:
+            path = os.fspath(self.path)
+        except TypeError:
+            raise InvalidInputError(f"`path` must be a file path, got {self.path!r}") from None
+        if not isinstance(path, str) or not path:
+            raise InvalidInputError(f"`path` must be a non-empty file path, got {self.path!r}")
+        put("path", path)
+        if self.units is not None:
+            try:
+                check_units(self.units)
+            except InvalidInputError as exc:
+                raise InvalidInputError(f"{path}: `units`: {exc}") from None
+        if self.source is not None and (not isinstance(self.source, str) or not self.source):
+            raise InvalidInputError(f"{path}: `source` must be a source's name, got {self.source!r}")
+        put("options", _options(self.options, where=path))
+        if self.body is not None and (
+            isinstance(self.body, bool) or not isinstance(self.body, int | str)
+        ):
+            raise InvalidInputError(f"{path}: `body` must be a name or an index, got {self.body!r}")
+        put("pixel_size_mm", _checks.positive("pixel_size_mm", self.pixel_size_mm, where=path))
+
+
+def _options(options: Mapping[str, Any] | Iterable[tuple[str, Any]], *, where: str) -> dict:
+    """Source options as a dict; from pairs, a key given twice is an error."""
+    if isinstance(options, Mapping):
+        pairs = list(options.items())
+    else:
+        try:
+            pairs = [tuple(kv) for kv in options]
+        except TypeError:
+            pairs = None
+        if pairs is None or any(len(kv) != 2 for kv in pairs):
+            raise InvalidInputError(
+                f"{where}: `options` must be a mapping or (key, value) pairs, got {options!r}"
+            )
+    out: dict = {}
+    for key, value in pairs:
+        if not isinstance(key, str) or not key:
+            raise InvalidInputError(f"{where}: `options`: a key must be a non-empty string, got {key!r}")
+        if key in out:
+            raise InvalidInputError(f"{where}: `options`: the key {key!r} is given twice")
+        out[key] = value
+    return out
+
+
+def _request(path, how: dict, *, where: str) -> PartRequest:
+    """*path* if it is a :class:`PartRequest` (then *how* must be empty), else one from both."""
+    given = {k: v for k, v in how.items() if v is not None}
+    if isinstance(path, PartRequest):
+        if given:
+            raise TypeError(f"{where}() takes a PartRequest or keyword arguments, not both")
+        return path
+    return PartRequest(path, **given)
+
+
 def load_bodies(
-    path: str | os.PathLike[str],
+    path: str | os.PathLike[str] | PartRequest,
     *,
     units: str | None = None,
     source: str | None = None,
-    pixel_size_mm: float = 1.0,
+    pixel_size_mm: float | None = None,
     options: Mapping[str, Any] | None = None,
 ) -> list[Body]:
     """Every body of a part file, each as its own :class:`Part`, largest first.
 
-    The file is read as :func:`load_part` reads it (same parameters) and split into its
-    bodies (:mod:`o3dgrasp.sources.bodies`): a STEP file's parts (and the solids inside each),
+    The file is read as :func:`load_part` reads it (a :class:`PartRequest`, whose
+    ``body`` is ignored, or the same keyword arguments) and split into its bodies
+    (:mod:`o3dgrasp.sources.bodies`): a STEP file's parts (and the solids inside each),
     a mesh file's connected pieces; a piece inside another is part of it. A one-sided
     scan is never split.
 
@@ -296,18 +398,17 @@ def load_bodies(
     1 bracket_b (150 x 80 x 50 mm, closed)
     2 plate_a (120 x 80 x 2 mm, closed)
     """
-    geometry = _read(
-        path, units=units, source=source, pixel_size_mm=pixel_size_mm, options=options
-    )
-    return _bodies(geometry, path=str(path))
+    how = {"units": units, "source": source, "pixel_size_mm": pixel_size_mm, "options": options}
+    request = _request(path, how, where="load_bodies")
+    return _bodies(_read(request), path=request.path)
 
 
 def load_part(
-    path: str | os.PathLike[str],
+    path: str | os.PathLike[str] | PartRequest,
     *,
     units: str | None = None,
     source: str | None = None,
-    pixel_size_mm: float = 1.0,
+    pixel_size_mm: float | None = None,
     options: Mapping[str, Any] | None = None,
     body: str | int | None = None,
 ) -> Part:
@@ -320,17 +421,19 @@ def load_part(
 
     Parameters
     ----------
-    path : path-like
-        The part file.
+    path : path-like or PartRequest
+        The part file, or a :class:`PartRequest` that says everything (then no other
+        argument is given); the keyword arguments are its fields.
     units : {"mm", "m", "in"}, optional
         The file's length unit; everything inside works in mm and results are reported
         back in this unit.  Default: the unit a STEP file declares, else mm.  A unit that
         contradicts a STEP file's declaration is an error.
     source : str, optional
         Name of the source to read it with (``o3dgrasp sources`` lists them).
-    pixel_size_mm : float
-        The pixel size the part will be projected at; a point cloud is resolved at it
-        (pass the same value as ``Settings.pixel_size_mm``).  Meshes ignore it.
+    pixel_size_mm : float, optional
+        The pixel size the part will be projected at (default 1); a point cloud is
+        resolved at it (pass the same value as ``Settings.pixel_size_mm``).  Meshes
+        ignore it.
     options : mapping, optional
         Source-specific options, e.g. ``{"sensor": "-z"}`` for a point cloud or
         ``{"linear": 0.01}`` for a STEP file's tessellation.
@@ -353,27 +456,29 @@ def load_part(
     >>> part = load_part("samples/parts/plate_holes.stl")  # doctest: +SKIP
     >>> part.center_of_gravity_mm  # doctest: +SKIP
     >>> scan = load_part("scan.ply", pixel_size_mm=0.5, options={"sensor": "+z"})  # doctest: +SKIP
-    >>> bracket = load_part("samples/parts/two_bodies.step", body="bracket_b")  # doctest: +SKIP
+    >>> bracket = load_part(PartRequest("samples/parts/two_bodies.step", body="bracket_b"))  # doctest: +SKIP
     """
-    geometry = _read(
-        path, units=units, source=source, pixel_size_mm=pixel_size_mm, options=options
-    )
-    return choose_body(_bodies(geometry, path=str(path)), body, path=str(path)).part
+    how = {
+        "units": units,
+        "source": source,
+        "pixel_size_mm": pixel_size_mm,
+        "options": options,
+        "body": body,
+    }
+    request = _request(path, how, where="load_part")
+    bodies = _bodies(_read(request), path=request.path)
+    return choose_body(bodies, request.body, path=request.path).part
 
 
-def _read(path, *, units, source, pixel_size_mm, options):
+def _read(request: PartRequest):
     from .sources import LoadOptions, read_geometry
 
-    if units is not None:
-        check_units(units)
     load_options = LoadOptions(
-        units=units,
-        pixel_size_mm=_checks.positive("pixel_size_mm", pixel_size_mm),
-        params=options or {},
+        units=request.units, pixel_size_mm=request.pixel_size_mm, params=dict(request.options)
     )
-    name, geometry = read_geometry(path, load_options, source=source)
+    name, geometry = read_geometry(request.path, load_options, source=request.source)
     if geometry.summary:
-        logger.info("%s: read by the %r source: %s", path, name, geometry.summary)
+        logger.info("%s: read by the %r source: %s", request.path, name, geometry.summary)
     return geometry
 
 

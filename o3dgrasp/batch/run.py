@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from .. import __version__
 from ..errors import InvalidInputError
+from ..part import PartRequest
 from .catalogue import Catalogue, PartEntry, read_catalogue
 from .engine import Call, ClusterOptions, Done, Engine
 from .summary import SummaryRow
@@ -83,9 +84,9 @@ def part_digest(data: bytes, task: PartTask, *, gripper_files: Mapping[str, byte
     how = {
         "path": task.path,
         "body": task.body,
-        "units": task.units,
-        "source": task.source,
-        "options": [list(kv) for kv in task.options],
+        "units": task.request.units,
+        "source": task.request.source,
+        "options": [list(kv) for kv in sorted(task.request.options.items())],
         "min_safety": task.min_safety,
         "settings": describe(task.settings),
         # repr: every field of the gripper as loaded (arrays summarised; their files'
@@ -249,16 +250,19 @@ def _task(
         part_settings = dataclasses.replace(part_settings, mass_kg=entry.mass_kg)
     if entry.density_g_cm3 is not None:
         part_settings = dataclasses.replace(part_settings, density_g_cm3=entry.density_g_cm3)
-    merged = {**options, **dict(entry.options)}
+    request = PartRequest(
+        entry.path,
+        units=entry.units or units,
+        source=entry.source or source,
+        options=dict(sorted({**options, **dict(entry.options)}.items())),
+        body=entry.body if entry.body is not None else body,
+        pixel_size_mm=settings.pixel_size_mm,
+    )
     return PartTask(
-        path=entry.path,
         name=entry.name,
         grippers=tuple(grippers),
         settings=part_settings,
-        body=entry.body if entry.body is not None else body,
-        units=entry.units or units,
-        source=entry.source or source,
-        options=tuple(sorted(merged.items())),
+        request=request,
         min_safety=min_safety,
     )
 

@@ -29,7 +29,7 @@ from .catalogue import body_name
 
 if TYPE_CHECKING:
     from ..gripper import Gripper
-    from ..part import Part
+    from ..part import Part, PartRequest
     from ..results import GraspResult
     from ..settings import Settings
 
@@ -47,21 +47,26 @@ _log = logging.getLogger(__name__)
 class PartTask:
     """Everything a worker needs for one part file, besides its bytes.
 
-    ``path`` is the part's path string as its JSON names it; ``name`` its outputs' name;
-    ``body`` one body (None: every body); ``units``, ``source``, ``options`` as
-    :func:`o3dgrasp.part.load_part` takes them; ``settings`` the part's own (its mass or
-    density); ``min_safety`` the ``--min-safety`` the user gave (None: not given).
+    ``name`` is its outputs' name; ``request`` how the file is read (its ``path`` the
+    part's path string as its JSON names it; its ``body`` one body, None: every body;
+    its pixel the settings'); ``settings`` the part's own (its mass or density);
+    ``min_safety`` the ``--min-safety`` the user gave (None: not given).
     """
 
-    path: str
     name: str
     grippers: tuple[Gripper, ...]
     settings: Settings
-    body: str | None = None
-    units: str | None = None
-    source: str | None = None
-    options: tuple[tuple[str, str], ...] = ()
+    request: PartRequest
     min_safety: float | None = None
+
+    @property
+    def path(self) -> str:
+        return self.request.path
+
+    @property
+    def body(self) -> str | None:
+        body = self.request.body
+        return None if body is None else str(body)
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,16 +177,11 @@ def _bodies(local: Path, task: PartTask) -> list[tuple[str, Part]]:
     """(label, part) of each body, the part's path set to the catalogue's path string."""
     from ..part import load_bodies, load_part
 
-    how = {
-        "units": task.units,
-        "source": task.source,
-        "pixel_size_mm": task.settings.pixel_size_mm,
-        "options": dict(task.options),
-    }
+    request = dataclasses.replace(task.request, path=str(local))
     if task.body is not None:
-        parts = [(task.body, load_part(local, body=task.body, **how))]
+        parts = [(task.body, load_part(request))]
     else:
-        found = load_bodies(local, **how)
+        found = load_bodies(dataclasses.replace(request, body=None))
         parts = [(b.label if len(found) > 1 else "", b.part) for b in found]
     return [(label, dataclasses.replace(p, path=task.path)) for label, p in parts]
 

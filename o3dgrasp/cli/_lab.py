@@ -13,6 +13,7 @@ from ._options import (
     add_heatmap_options,
     add_mass_option,
     add_projection_options,
+    part_request,
     settings_from_args,
 )
 
@@ -137,7 +138,7 @@ class Loader:
         from ..part import load_part
 
         if path not in self._parts:
-            self._parts[path] = load_part(path, units=self.args.units, body=self.args.body)
+            self._parts[path] = load_part(part_request(self.args, path))
         return self._parts[path]
 
     def mm_per_unit(self, path: str) -> float:

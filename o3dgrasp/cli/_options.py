@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..errors import InvalidInputError
 from ..settings import (
     COG_MODES,
     DEFAULT_VIEWER_URL,
@@ -30,6 +31,7 @@ __all__ = [
     "add_source_options",
     "add_viewer_options",
     "grippers_with_motion",
+    "part_request",
     "settings_from_args",
 ]
 
@@ -63,8 +65,6 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     InvalidInputError
         A value out of range (one line naming the setting).
     """
-    from ..errors import InvalidInputError
-
     # An option left out (None) keeps the library's default.
     values = {
         field: getattr(args, dest)
@@ -277,6 +277,38 @@ def _key_value(text: str) -> tuple[str, str]:
     if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
     return key.strip(), value.strip()
+
+
+#: The request's fields in the words of the command line, for its messages.
+_REQUEST_OPTIONS = {
+    "`options`": "--source-option",
+    "`units`": "--units",
+    "`source`": "--source",
+    "`body`": "--body",
+    "`pixel_size_mm`": "--pixel-size",
+}
+
+
+def part_request(args: argparse.Namespace, path: str, *, pixel_size_mm: float | None = None):
+    """The :class:`~o3dgrasp.part.PartRequest` of *path* from a command's options (those it
+    has of --units, --source, --source-option, --body), checked once; a bad one is one
+    line in the options' words."""
+    from ..part import PartRequest
+
+    how = {
+        "units": getattr(args, "units", None),
+        "source": getattr(args, "source", None),
+        "options": getattr(args, "source_option", None) or (),
+        "body": getattr(args, "body", None),
+        **({} if pixel_size_mm is None else {"pixel_size_mm": pixel_size_mm}),
+    }
+    try:
+        return PartRequest(path, **how)
+    except InvalidInputError as exc:
+        text = str(exc)
+        for field_name, option in _REQUEST_OPTIONS.items():
+            text = text.replace(field_name, option)
+        raise InvalidInputError(text) from None
 
 
 def add_source_options(p: argparse.ArgumentParser, *, what: str) -> None:

@@ -23,6 +23,7 @@ from ._options import (
     add_projection_options,
     add_source_options,
     grippers_with_motion,
+    part_request,
     settings_from_args,
 )
 
@@ -204,9 +205,8 @@ def run_batch(args: argparse.Namespace) -> int:
 
     t0 = time.monotonic()
     settings = settings_from_args(args)
-    options = dict(args.source_option)
-    if len(options) != len(args.source_option):
-        raise InvalidInputError("--source-option: a key is given twice")
+    # the options every part is read with (a manifest's own come on top), checked once
+    options = part_request(args, args.catalogue, pixel_size_mm=settings.pixel_size_mm).options
     if args.rrd_grasps < 0:
         raise InvalidInputError(f"`--rrd-grasps` must be >= 0, got {args.rrd_grasps}")
     try:

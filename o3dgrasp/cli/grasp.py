@@ -15,6 +15,7 @@ from ._options import (
     add_source_options,
     add_viewer_options,
     grippers_with_motion,
+    part_request,
     settings_from_args,
 )
 
@@ -125,17 +126,7 @@ def run(args: argparse.Namespace) -> int:
 
             require_matplotlib()
             report = outputs.folder(args.report, "--report", replaceable=is_report_file)
-        options = dict(args.source_option)
-        if len(options) != len(args.source_option):
-            raise InvalidInputError("--source-option: a key is given twice")
-        part = load_part(
-            args.part,
-            units=args.units,
-            source=args.source,
-            pixel_size_mm=settings.pixel_size_mm,
-            options=options,
-            body=args.body,
-        )
+        part = load_part(part_request(args, args.part, pixel_size_mm=settings.pixel_size_mm))
         check_mass_for_safety(part, settings, min_safety=args.min_safety)
         if rrd is not None or args.spawn or args.connect:
             from ..recording import log_result, open_recording

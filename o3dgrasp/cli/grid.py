@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ._lab import add_geometry_options, settings_from
+from ._options import part_request
 
 HELP = "measurement points on a regular grid over a view of the part, for the rig"
 
@@ -89,7 +90,7 @@ def _grid(args: argparse.Namespace, *, settings, outputs, csv_path: Path, png_pa
     from ..projection import project_part
 
     gripper = load_gripper(args.gripper)
-    part = load_part(args.part, units=args.units, body=args.body)
+    part = load_part(part_request(args, args.part))
     views = project_part(
         part,
         pixel_size_mm=settings.pixel_size_mm,

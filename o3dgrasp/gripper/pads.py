@@ -10,7 +10,7 @@ How its pads hold (vacuum, magnet) is its :mod:`kind <o3dgrasp.gripper.kinds>`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -158,6 +158,16 @@ class Gripper:
     def __post_init__(self) -> None:
         if isinstance(self.kind, str):
             object.__setattr__(self, "kind", kind_named(self.kind, where=self.path))
+
+    def __repr__(self) -> str:
+        # The dataclass's repr with the kind by its name (and no empty kind_options): a
+        # batch's content hash covers it, so it reads as it did when the kind was a str.
+        shown = [
+            f"{f.name}={self.kind.name if f.name == 'kind' else getattr(self, f.name)!r}"
+            for f in fields(self)
+            if f.name != "kind_options" or self.kind_options
+        ]
+        return f"{type(self).__qualname__}({', '.join(shown)})"
 
     @property
     def files(self) -> tuple[str, ...]:

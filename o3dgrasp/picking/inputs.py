@@ -67,7 +67,7 @@ def read_grasps(
     """
     from ..document.grasps import read_grasps_document
     from ..gripper import load_gripper
-    from ..part import load_part
+    from ..part import PartRequest, load_part
 
     p = Path(path)
     where = str(p)
@@ -76,9 +76,10 @@ def read_grasps(
         raise InvalidInputError(f"{where}: `part.path` is missing")
     scale = doc.mm_per_unit
     part_path = _resolve(doc.part_path, p.parent, where=where, what="part file")
-    part = load_part(
-        part_path, units=doc.units, body=doc.part_body, pixel_size_mm=doc.pixel_size or 1.0
+    request = PartRequest(
+        str(part_path), units=doc.units, body=doc.part_body, pixel_size_mm=doc.pixel_size or 1.0
     )
+    part = load_part(request)
     _check_part(part, doc, where=where, part_path=part_path)
     wanted = doc.grippers
     if grippers is not None:
