@@ -83,14 +83,21 @@ class Outputs:
     """
 
     def __init__(self, *, inputs: Iterable[str | os.PathLike[str]] = ()) -> None:
-        self._inputs = {}
+        self._inputs: dict = {}
+        self._targets: dict[str, str] = {}  # resolved target -> the option that named it
+        self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
+        self.add_inputs(inputs)
+
+    def add_inputs(self, inputs: Iterable[str | os.PathLike[str]]) -> None:
+        """More files the run reads, known only once its first inputs are read (the files a
+        grasps JSON names): an output already reserved must not be one of them either."""
         for p in inputs:
             resolved, ident = _identity(Path(p))
             self._inputs[resolved] = str(p)
             if ident is not None:
                 self._inputs[ident] = str(p)
-        self._targets: dict[str, str] = {}  # resolved target -> the option that named it
-        self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
+        for target, what in self._targets.items():
+            self._refuse_input(Path(target), what)
 
     def __enter__(self) -> Self:
         return self
@@ -170,7 +177,7 @@ class Outputs:
         self._try_folder(p.parent if str(p.parent) else Path("."), p)
         return p
 
-    def _claim(self, p: Path, what: str) -> None:
+    def _refuse_input(self, p: Path, what: str) -> None:
         resolved, ident = _identity(p)
         for key in (resolved, ident):
             if key is not None and key in self._inputs:
@@ -178,6 +185,10 @@ class Outputs:
                     f"{p}: {what} would overwrite the input {self._inputs[key]}; "
                     "choose another output path"
                 )
+
+    def _claim(self, p: Path, what: str) -> None:
+        self._refuse_input(p, what)
+        resolved, _ = _identity(p)
         for done, other in self._targets.items():
             if (
                 resolved == done

@@ -24,7 +24,7 @@ from o3dgrasp._open3d import import_open3d
 from o3dgrasp.cli import main
 from o3dgrasp.errors import InvalidInputError
 from o3dgrasp.picking import BinScene, PickSettings, check_picks, load_scene
-from o3dgrasp.picking.checks import _placed, _stack, approach_distance_mm
+from o3dgrasp.picking.checks import _near_walls, _placed, _stack, approach_distance_mm
 from o3dgrasp.picking.sensor import RangeImage, SensorView
 from o3dgrasp.picking.volumes import disc_points, pad_samples, sweep_rays
 from o3dgrasp.settings import Settings
@@ -141,8 +141,10 @@ def test_verdicts_agree_with_the_meshes(demo):
     )
     assert clear.sum() > 1000 and theirs.sum() > 300 and (~theirs).sum() > 300
     assert (ours == theirs).mean() >= 0.995, np.flatnonzero(ours != theirs)
-    # collision: on the grasps it was checked on (within the tilt, covered)
-    clear = checked & ~unclear
+    # collision: on the grasps it was checked on (within the tilt, covered), where the
+    # walls' clearance (tests/test_walls.py) does not decide it
+    walls = _near_walls(_stack(scene), scene.bin, settings=settings, mask=checked)
+    clear = checked & ~unclear & ~walls
     assert clear.sum() > 400 and sure[clear].sum() > 50 and (~sure[clear]).sum() > 200
     assert (failed[clear, 2] == sure[clear]).mean() >= 0.995
 
@@ -173,7 +175,8 @@ def test_the_cases_of_the_demo_bin(demo):
     for p in result.instances:
         r = p.rejected()
         assert sum(r.values()) + len(p.free) == len(p.verdict)
-        assert set(r) == {"tilt", "covered", "collision", "holds"}
+        assert set(r) == {"tilt", "covered", "collision", "holds", "outside_bin"}
+        assert r["outside_bin"] == 0 and not p.outside_bin
 
 
 def test_tilt_and_holds(demo):

@@ -63,7 +63,7 @@ def _truncated(tmp_path, suffix):
         ("short.xyz", "1 2 3\n4 5\n", SourceError, "line 2: expected 3 numbers"),
         ("nocount.pts", "1 2 3\n4 5 6\n", SourceError, "line 1: a PTS file must start with"),
         ("count.pts", "5\n1 2 3\n4 5 6\n", SourceError, "count line says 5 points, the file has 2"),
-        ("nan.xyz", "1 2 3\nnan 1 2\n" + "0 0 0\n" * 30, InvalidInputError, "1 points have NaN"),
+        ("nan.xyz", "nan 1 2\n" * 3, InvalidInputError, "all 3 points have NaN coordinates"),
         ("inf.npy", None, InvalidInputError, "NaN or infinite coordinates (first at index 4)"),
         ("flat.npy", None, SourceError, "expected an N x 3 array of points, got shape (10,)"),
         ("few.xyz", "1 2 3\n4 5 6\n7 8 9\n", InvalidInputError, "3 points are too few"),

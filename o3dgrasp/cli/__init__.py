@@ -21,13 +21,63 @@ __all__ = ["build_parser", "main"]
 COMMANDS = (grasp, batch, export, grid, evaluate, fit_weights, pick, sources)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, whose errors are one line (no usage dump) pointing at ``--help``."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _glue_values(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """*argv* with each option that takes one value joined to a value starting with ``-``.
+
+    argparse reads ``--bin -10,0,0,450,330,150`` or ``--up -z`` as two options; given as
+    ``--bin=-10,…`` (or ``-g-x.toml`` for a short option) they are what the user meant.
+    A value that is itself one of the command's options is left alone (``--out --rrd``
+    is then the error it is).
+    """
+    out: list[str] = []
+    current = parser
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        out.append(token)
+        i += 1
+        if token == "--":
+            out.extend(argv[i:])
+            break
+        sub = next(
+            (a for a in current._actions if isinstance(a, argparse._SubParsersAction)), None
+        )
+        if sub is not None and token in sub.choices:
+            current = sub.choices[token]
+            continue
+        one_value = {
+            o
+            for a in current._actions
+            if a.nargs is None and type(a).__name__ not in _FLAG_ACTIONS
+            for o in a.option_strings
+        }
+        known = {o for a in current._actions for o in a.option_strings}
+        if token in one_value and i < len(argv):
+            value = argv[i]
+            if value.startswith("-") and value != "-" and value.split("=")[0] not in known:
+                out[-1] = f"{token}={value}" if token.startswith("--") else token + value
+                i += 1
+    return out
+
+
+#: Actions whose nargs is None but take no value.
+_FLAG_ACTIONS = {"_VersionAction", "_HelpAction", "_CountAction"}
+
+
 class _OneLine(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
         return f"o3dgrasp: {record.levelname.lower()}: {record.getMessage()}"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="o3dgrasp",
         description=(
             "Generate and rank grasps for vacuum and magnetic grippers on flat workpieces "
@@ -57,7 +107,8 @@ def _add_verbosity(parser: argparse.ArgumentParser, *, default=False) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``o3dgrasp`` command; returns the exit code."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(_glue_values(parser, sys.argv[1:] if argv is None else list(argv)))
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_OneLine())
     root = logging.getLogger("o3dgrasp")

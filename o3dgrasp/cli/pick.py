@@ -64,6 +64,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "units) or a mesh file; without it only the scan constrains the gripper",
     )
     p.add_argument(
+        "--bin-clearance",
+        type=float,
+        default=_DEFAULT["bin_clearance_mm"],
+        metavar="MM",
+        help="below the rim the bin's walls are solid: a grasp whose pads (at the grasp, "
+        "along the approach, at the pre-grasp) or swept body come nearer a wall than this "
+        f"collides (default {_DEFAULT['bin_clearance_mm']:g})",
+    )
+    p.add_argument(
         "--max-tilt",
         type=float,
         default=_DEFAULT["max_tilt_deg"],
@@ -161,6 +170,7 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
         "min_seen_fraction": "--min-seen",
         "approach_distance_mm": "--approach-distance",
         "scan_pixel_mm": "--scan-pixel",
+        "bin_clearance_mm": "--bin-clearance",
     }
     try:
         return PickSettings(
@@ -172,6 +182,7 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
             approach_distance_mm=args.approach_distance,
             allow_unknown_holds=args.allow_unknown_holds,
             scan_pixel_mm=args.scan_pixel,
+            bin_clearance_mm=args.bin_clearance,
         )
     except InvalidInputError as exc:
         text = str(exc)
@@ -202,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
             scan_units=args.scan_units,
             grippers=tuple(args.gripper) if args.gripper else None,
         )
+        outputs.add_inputs(scene.files)  # the files the grasps JSONs name: none is an output
         _log.info("loaded the scene in %.3f s", time.perf_counter() - t0)
         result = check_picks(scene, settings)
         _log.info(
@@ -270,7 +282,8 @@ def print_summary(result, *, file=None) -> None:
     scale = 1.0 / UNITS_TO_MM[scene.units]
     say(
         f"{'pick':>4}  {'instance':<{width}}  {'grasps':>6}  {'free':>5}  {'tilt':>5}  "
-        f"{'covered':>7}  {'collision':>9}  {'holds':>5}  {'exposed':>7}  {'height':>7}  best free grasp"
+        f"{'covered':>7}  {'collision':>9}  {'holds':>5}  {'outside':>7}  {'exposed':>7}  "
+        f"{'height':>7}  best free grasp"
     )
     for i in rows:
         inst, p = scene.instances[i], result.instances[i]
@@ -282,11 +295,11 @@ def print_summary(result, *, file=None) -> None:
                 f"(score {inst.score[k]:.3f}, tilt {p.tilt_deg[k]:.0f}°)"
             )
         else:
-            best = "no free grasp"
+            best = "outside the bin" if p.outside_bin else "no free grasp"
         say(
             f"{picked.get(i, '–'):>4}  {inst.id:<{width}}  {inst.count:6d}  {len(p.free):5d}  "
             f"{r['tilt']:5d}  {r['covered']:7d}  {r['collision']:9d}  {r['holds']:5d}  "
-            f"{p.exposure:7.2f}  {p.height_mm * scale:7.1f}  {best}"
+            f"{r['outside_bin']:7d}  {p.exposure:7.2f}  {p.height_mm * scale:7.1f}  {best}"
         )
     if not result.order:
         say("no instance has a free grasp")

@@ -58,7 +58,8 @@ def picks_to_dict(result: PickResult) -> dict:
             }
             for n in range(len(k))
         ]
-        instances.append({"id": inst.id, "free": free, "rejected": picks.rejected()})
+        reason = {"reason": "outside_bin"} if picks.outside_bin else {}
+        instances.append({"id": inst.id, "free": free, **reason, "rejected": picks.rejected()})
     return {
         "units": scene.units,
         "order": [scene.instances[i].id for i in result.order],
@@ -137,6 +138,8 @@ def _instance(where: str, index: int, item: object) -> PickedInstance:
         raise InvalidInputError(f"{at}: expected an object with a non-empty `id`")
     at += f" (id {item['id']!r})"
     free, rejected = item.get("free"), item.get("rejected")
+    if item.get("reason", "outside_bin") != "outside_bin":
+        raise InvalidInputError(f"{at}: `reason` must be \"outside_bin\", got {item['reason']!r}")
     if not isinstance(free, list) or not all(
         isinstance(g, dict) and set(_FREE_KEYS) <= set(g) for g in free
     ):

@@ -28,6 +28,8 @@ the best free grasp's score.
 
 from __future__ import annotations
 
+import logging
+import math
 import time
 from dataclasses import dataclass
 
@@ -42,9 +44,11 @@ from ..results.picking import (
     PickSettings,
 )
 from .sensor import RangeImage, SensorView
-from .volumes import pad_samples, sweep_rays
+from .volumes import pad_samples, sweep_rays, wall_columns
 
 __all__ = ["approach_distance_mm", "check_picks"]
+
+logger = logging.getLogger(__name__)
 
 #: Rays cast in one call at most (memory).
 _RAY_CHUNK = 2_000_000
@@ -229,6 +233,103 @@ def _collides(
     return out
 
 
+def _near_walls(g: _Grasps, bin_geometry, *, settings: PickSettings, mask: np.ndarray) -> np.ndarray:
+    """Per grasp in *mask*, whether its swept gripper (pads at the grasp, along the approach
+    and at the pre-grasp, and its body) comes nearer a wall of the bin than the clearance.
+
+    Below the rim everything outside the bin's inside is solid: the walls have a
+    thickness the scan never shows.  For a box, each column of the pads' and the body's
+    sweep (:func:`~o3dgrasp.picking.volumes.wall_columns`), cut at the rim, must lie inside
+    the inner box shrunk by the clearance; for a mesh bin, points along the columns must
+    be farther than the clearance from its surface and not behind it.
+    """
+    out = np.zeros(len(g.instance), bool)
+    if bin_geometry is None:
+        return out
+    c = settings.bin_clearance_mm
+    for k, gripper in enumerate(g.grippers):
+        idx = np.flatnonzero((g.gripper == k) & mask)
+        if not len(idx):
+            continue
+        cols = wall_columns(gripper, approach_mm=approach_distance_mm(gripper, settings))
+        poses = g.world_from_tcp[idx]
+        near = _placed(poses, np.column_stack([cols.xy, -cols.near_mm]))  # (n, Q, 3)
+        far = _placed(poses, np.column_stack([cols.xy, -cols.far_mm]))
+        if bin_geometry.box_mm is not None:
+            out[idx] = _outside_box(near, far, bin_geometry.box_mm, clearance_mm=c)
+        else:
+            out[idx] = _near_mesh(near, far, bin_geometry, clearance_mm=c)
+    return out
+
+
+def _outside_box(near: np.ndarray, far: np.ndarray, box_mm, *, clearance_mm: float) -> np.ndarray:
+    """(n,) whether any segment near -> far (n, Q, 3), cut at the rim (the box's top),
+    leaves the box's inside shrunk by the clearance sideways."""
+    lo, hi = (np.asarray(b, np.float64) for b in box_mm)
+    rim = hi[2]
+    zn, zf = near[..., 2], far[..., 2]
+    below = (zn <= rim) | (zf <= rim)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip((rim - zn) / (zf - zn), 0.0, 1.0)
+    # the part of each segment below the rim: from its lower end to the rim (or its top)
+    low, high = np.where((zn <= zf)[..., None], near, far), np.where((zn <= zf)[..., None], far, near)
+    crossing = np.maximum(zn, zf) > rim
+    cut = np.where(crossing[..., None], near + t[..., None] * (far - near), high)
+    inside_lo, inside_hi = lo[:2] + clearance_mm, hi[:2] - clearance_mm
+
+    def outside(p):
+        xy = p[..., :2]
+        return ((xy < inside_lo) | (xy > inside_hi)).any(axis=-1)
+
+    return (below & (outside(low) | outside(cut))).any(axis=1)
+
+
+def _near_mesh(near: np.ndarray, far: np.ndarray, bin_geometry, *, clearance_mm: float):
+    """(n,) whether points along the segments near -> far come within the clearance of a
+    mesh bin's surface, or lie behind it (seen from the bin's vertical axis)."""
+    o3d = import_open3d()
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        bin_geometry.vertices_mm.astype(np.float32), bin_geometry.triangles.astype(np.uint32)
+    )
+    length = float(np.linalg.norm(far - near, axis=-1).max(initial=0.0))
+    steps = max(1, math.ceil(length / max(clearance_mm, 1.0)))
+    t = np.linspace(0.0, 1.0, steps + 1)
+    points = near[:, :, None] + t[None, None, :, None] * (far - near)[:, :, None]  # (n, Q, S, 3)
+    flat = points.reshape(-1, 3).astype(np.float32)
+    distance = scene.compute_distance(o3d.core.Tensor(flat)).numpy()
+    close = distance < clearance_mm
+    # behind a wall: a horizontal ray from the point towards the bin's axis meets it first
+    lo, hi = bin_geometry.vertices_mm.min(axis=0), bin_geometry.vertices_mm.max(axis=0)
+    axis = 0.5 * (lo + hi)
+    towards = np.column_stack([axis[0] - flat[:, 0], axis[1] - flat[:, 1], np.zeros(len(flat))])
+    span = np.linalg.norm(towards, axis=1)
+    unit = towards / np.maximum(span, 1e-9)[:, None]
+    below_rim = flat[:, 2] <= hi[2]
+    rays = np.concatenate([flat, unit.astype(np.float32)], axis=1).astype(np.float32)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    behind = below_rim & (hit < span)
+    return (close | behind).reshape(len(near), -1).any(axis=1)
+
+
+def _outside_bin(scene: BinScene, *, tolerance_mm: float) -> np.ndarray:
+    """(I,) whether each instance's centre of gravity lies beyond a wall or below the floor
+    of the bin by more than *tolerance_mm* (a mesh bin: its bounding box)."""
+    out = np.zeros(len(scene.instances), bool)
+    if scene.bin is None or not len(scene.instances):
+        return out
+    if scene.bin.box_mm is not None:
+        lo, hi = (np.asarray(b, np.float64) for b in scene.bin.box_mm)
+    else:
+        lo, hi = scene.bin.vertices_mm.min(axis=0), scene.bin.vertices_mm.max(axis=0)
+    for i, inst in enumerate(scene.instances):
+        m = inst.world_from_object
+        cog = m[:3, :3] @ inst.part.center_of_gravity_mm + m[:3, 3]
+        beyond = (cog[:2] < lo[:2] - tolerance_mm) | (cog[:2] > hi[:2] + tolerance_mm)
+        out[i] = bool(beyond.any() or cog[2] < lo[2] - tolerance_mm)
+    return out
+
+
 def _surface_scene(image: RangeImage, bin_geometry):
     """The scan's first surface and the bin in one RaycastingScene (None if both empty)."""
     o3d = import_open3d()
@@ -322,9 +423,14 @@ def check_picks(scene: BinScene, settings: PickSettings | None = None) -> PickRe
     with np.errstate(invalid="ignore"):
         unseen = seen < settings.min_seen_fraction
     lap("covered")
-    collides = _collides(g, surface, image, settings=settings, mask=~steep & ~unseen)
+    candidates = ~steep & ~unseen
+    collides = _collides(g, surface, image, settings=settings, mask=candidates)
+    collides |= _near_walls(g, scene.bin, settings=settings, mask=candidates)
     lap("collision")
-    failed = np.stack([steep, unseen, collides, ~holds_ok], axis=1)
+    outside = _outside_bin(scene, tolerance_mm=settings.surface_tolerance_mm)
+    away = outside[g.instance] if len(g.instance) else np.zeros(0, bool)
+    failed = np.stack([steep, unseen, collides, ~holds_ok, away], axis=1)
+    failed[away, :-1] = False  # nothing else is checked for a part outside the bin
     verdict = np.where(failed.any(axis=1), failed.argmax(axis=1) + 1, 0).astype(np.int8)
     rng = np.random.default_rng(0)
     picks, keys = [], []
@@ -334,6 +440,13 @@ def check_picks(scene: BinScene, settings: PickSettings | None = None) -> PickRe
         free = free[np.lexsort((inst.rank[free], inst.gripper_index[free]))]
         cog = inst.world_from_object[:3, :3] @ inst.part.center_of_gravity_mm
         height = float((cog + inst.world_from_object[:3, 3]) @ up)
+        if outside[i]:
+            logger.warning(
+                "%s: instance %r lies outside the bin (its centre of gravity is beyond a "
+                "wall or below the floor): none of its grasps is free",
+                scene.poses_path,
+                inst.id,
+            )
         exposure = _exposure(inst, image, tol=settings.surface_tolerance_mm, rng=rng)
         picks.append(
             InstancePicks(
@@ -347,6 +460,7 @@ def check_picks(scene: BinScene, settings: PickSettings | None = None) -> PickRe
                 free.astype(np.int64),
                 exposure,
                 height,
+                bool(outside[i]),
             )
         )
         if len(free):

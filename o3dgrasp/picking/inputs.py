@@ -157,9 +157,9 @@ def _fmt(v: np.ndarray) -> str:
 
 def read_scan(path: str | os.PathLike[str], *, units: str = "mm") -> np.ndarray:
     """The scan's points in mm, ``(N, 3)`` float64 (any point-cloud format the source reads)."""
-    from ..sources.pointcloud import read_points
+    from ..sources.pointcloud import drop_nan_points, read_points
 
-    points, _ = read_points(path)
+    points, _ = drop_nan_points(*read_points(path), where=str(path))
     if len(points) < MIN_SCAN_POINTS:
         raise InvalidInputError(
             f"{path}: {len(points)} points are too few for a bin (at least {MIN_SCAN_POINTS})"

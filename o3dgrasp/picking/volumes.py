@@ -31,7 +31,17 @@ import numpy as np
 if TYPE_CHECKING:
     from ..gripper import Gripper
 
-__all__ = ["PadSamples", "SweepRays", "disc_points", "pad_samples", "sweep_rays"]
+__all__ = [
+    "PadSamples",
+    "SweepRays",
+    "SweptColumns",
+    "disc_points",
+    "pad_outline_points",
+    "pad_samples",
+    "sweep_rays",
+    "swept_columns",
+    "wall_columns",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -146,24 +156,76 @@ def _element_samples(e) -> tuple[np.ndarray, float, float] | None:
     return np.asarray(xy, np.float64).reshape(-1, 2), z0, z1
 
 
+@dataclass(frozen=True, slots=True)
+class SweptColumns:
+    """The swept volume as columns along the approach (gripper frame, mm): column ``q`` at
+    ``xy[q]`` spans the away distances ``near_mm[q]`` to ``far_mm[q]``."""
+
+    xy: np.ndarray
+    near_mm: np.ndarray
+    far_mm: np.ndarray
+
+
+def swept_columns(gripper: Gripper, *, approach_mm: float) -> SweptColumns:
+    """The volume a grasp with *gripper* sweeps from its pre-grasp to the grasp, as columns:
+    the contact surface's outline cylinder ``[0, approach]``, each body element's
+    ``[z_min, z_max + approach]``."""
+    outline = disc_points(gripper.radius_mm)
+    volumes = [(outline, 0.0, approach_mm)]  # the contact surface, from the pre-grasp
+    for xy, z0, z1 in _body_samples(gripper) or ():
+        volumes.append((xy, z0, z1 + approach_mm))
+    return _columns(volumes)
+
+
+#: Points on a circle pad's outline (the chord error is r (1 - cos(pi / n)): 0.12 % of r).
+CIRCLE_OUTLINE_POINTS = 64
+
+
+def pad_outline_points(gripper: Gripper) -> np.ndarray:
+    """Points ``(n, 2)`` on the outline of every pad (gripper frame, mm): a circle's
+    circumference, a rectangle's corners, a mesh gripper's contact-face corners.  Their
+    convex hull is the pads' (what meets a flat wall first)."""
+    if gripper.contact_triangles_mm is not None:
+        return np.asarray(gripper.contact_triangles_mm, np.float64).reshape(-1, 2)
+    out = []
+    angle = np.arange(CIRCLE_OUTLINE_POINTS) * (2 * math.pi / CIRCLE_OUTLINE_POINTS)
+    ring = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    for pad in gripper.pads:
+        if pad.shape == "circle":
+            out.append(ring * (pad.diameter_mm / 2) + (pad.x_mm, pad.y_mm))
+        else:
+            c, s = math.cos(math.radians(pad.angle_deg)), math.sin(math.radians(pad.angle_deg))
+            u = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * (pad.width_mm / 2, pad.height_mm / 2)
+            out.append(u @ np.array([[c, s], [-s, c]]) + (pad.x_mm, pad.y_mm))
+    return np.concatenate(out)
+
+
+def wall_columns(gripper: Gripper, *, approach_mm: float) -> SweptColumns:
+    """What must keep clear of a bin's walls, as columns: the pads' outline from the grasp
+    to the pre-grasp ``[0, approach]``, and each body element's ``[z_min, z_max +
+    approach]`` (as :func:`swept_columns` samples them)."""
+    volumes = [(pad_outline_points(gripper), 0.0, approach_mm)]
+    for xy, z0, z1 in _body_samples(gripper) or ():
+        volumes.append((xy, z0, z1 + approach_mm))
+    return _columns(volumes)
+
+
+def _columns(volumes: list[tuple[np.ndarray, float, float]]) -> SweptColumns:
+    volumes = [v for v in volumes if len(v[0])]
+    return SweptColumns(
+        np.concatenate([xy for xy, _, _ in volumes]),
+        np.concatenate([np.full(len(xy), near) for xy, near, _ in volumes]),
+        np.concatenate([np.full(len(xy), far) for xy, _, far in volumes]),
+    )
+
+
 def sweep_rays(gripper: Gripper, *, approach_mm: float, clearance_mm: float) -> SweepRays:
     """The rays that sample the volume a grasp with *gripper* must find free.
 
     Material within *clearance_mm* of the contact plane is the part's own surface under
     the gripper, not a collision: every ray ends there (or at its element's bottom).
     """
-    outline = disc_points(gripper.radius_mm)
-    volumes = [(outline, 0.0, approach_mm)]  # the contact surface, from the pre-grasp
-    for xy, z0, z1 in _body_samples(gripper) or ():
-        volumes.append((xy, z0, z1 + approach_mm))
-    xy, start, length = [], [], []
-    for points, near, far in volumes:
-        end = max(near, clearance_mm)
-        if far <= end or not len(points):
-            continue
-        xy.append(points)
-        start.append(np.full(len(points), far))
-        length.append(np.full(len(points), far - end))
-    if not xy:
-        return SweepRays(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
-    return SweepRays(np.concatenate(xy), np.concatenate(start), np.concatenate(length))
+    c = swept_columns(gripper, approach_mm=approach_mm)
+    end = np.maximum(c.near_mm, clearance_mm)
+    keep = c.far_mm > end
+    return SweepRays(c.xy[keep], c.far_mm[keep], c.far_mm[keep] - end[keep])

@@ -28,6 +28,7 @@ VERDICT_COLOURS = {
     "covered": (120, 120, 140),
     "collision": (230, 30, 40),
     "holds": (170, 60, 220),
+    "outside_bin": (90, 90, 90),
 }
 _VERDICTS = tuple(VERDICT_COLOURS)  # index = verdict code
 #: Parts by pick order: the first pick, the others with a free grasp, those with none.
@@ -66,8 +67,11 @@ def picks_document(result: PickResult) -> str:
             f"image {result.pixel_mm:.2g} mm pixels; max tilt {result.settings.max_tilt_deg:g} deg."
         ),
         "",
-        "| pick | instance | grasps | free | tilt | covered | collision | holds | exposed |",
-        "|---|---|---|---|---|---|---|---|---|",
+        (
+            "| pick | instance | grasps | free | tilt | covered | collision | holds "
+            "| outside bin | exposed |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     rows = [*result.order, *(i for i in range(len(scene.instances)) if i not in rank)]
     for i in rows:
@@ -75,7 +79,8 @@ def picks_document(result: PickResult) -> str:
         r = p.rejected()
         lines.append(
             f"| {rank.get(i, '–')} | {inst.id} | {inst.count} | {len(p.free)} | {r['tilt']} "
-            f"| {r['covered']} | {r['collision']} | {r['holds']} | {p.exposure:.2f} |"
+            f"| {r['covered']} | {r['collision']} | {r['holds']} | {r['outside_bin']} "
+            f"| {p.exposure:.2f} |"
         )
     lines += ["", "Grasp colours: " + ", ".join(f"{k} {v}" for k, v in VERDICT_COLOURS.items())]
     return "\n".join(lines) + "\n"

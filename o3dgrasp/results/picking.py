@@ -31,8 +31,10 @@ __all__ = [
 ]
 
 #: Why a grasp is not free, in the order the checks are counted: a grasp that fails
-#: several is counted (and coloured) under the first.
-REASONS = ("tilt", "covered", "collision", "holds")
+#: several is counted (and coloured) under the first.  ``outside_bin`` comes before them
+#: all, though listed last: every grasp of an instance whose pose puts it outside the bin
+#: counts under it, and nothing else is checked for it.
+REASONS = ("tilt", "covered", "collision", "holds", "outside_bin")
 #: The verdict code of a free grasp; reason ``REASONS[k]`` has code ``k + 1``.
 FREE = 0
 
@@ -65,6 +67,9 @@ class PickSettings:
         is not free (reason ``holds``): a cell should not drop a part it cannot judge.
     scan_pixel_mm : float or None
         Pixel of the sensor's range image; None: 1.5 times the scan's point spacing.
+    bin_clearance_mm : float
+        Below the rim, everything outside the bin's inside is solid: a grasp whose swept
+        gripper comes nearer a wall than this collides.
     """
 
     max_tilt_deg: float = 45.0
@@ -75,6 +80,7 @@ class PickSettings:
     approach_distance_mm: float | None = None
     allow_unknown_holds: bool = False
     scan_pixel_mm: float | None = None
+    bin_clearance_mm: float = 5.0
 
     def __post_init__(self) -> None:
         import numpy as np  # here: the CLI reads the defaults without importing numpy
@@ -108,6 +114,10 @@ class PickSettings:
         if self.scan_pixel_mm is not None:
             put("scan_pixel_mm", _checks.positive("scan_pixel_mm", self.scan_pixel_mm))
         put("allow_unknown_holds", bool(self.allow_unknown_holds))
+        put(
+            "bin_clearance_mm",
+            _checks.number("bin_clearance_mm", self.bin_clearance_mm, low=0.0, high=1000.0),
+        )
 
 
 #: The approach distance of a gripper that names none, mm.
@@ -186,6 +196,17 @@ class BinScene:
     scan_path: str = "<memory>"
     poses_path: str = "<memory>"
 
+    @property
+    def files(self) -> tuple[str, ...]:
+        """Every file the scene was read from: the scan, ``POSES.json``, each grasps JSON,
+        the part, gripper and mesh files those name, a bin mesh."""
+        files = [self.scan_path, self.poses_path]
+        for inst in self.instances:
+            files += [inst.grasps_path, inst.part.path, *(f for g in inst.grippers for f in g.files)]
+        if self.bin is not None and self.bin.path:
+            files.append(self.bin.path)
+        return tuple(f for f in dict.fromkeys(files) if f and f != "<memory>")
+
 
 @dataclass(frozen=True, slots=True)
 class InstancePicks:
@@ -195,10 +216,10 @@ class InstancePicks:
     ----------
     verdict : (G,) int8
         :data:`FREE`, or ``k + 1`` for the first failed check ``REASONS[k]``.
-    failed : (G, 4) bool
+    failed : (G, 5) bool
         Per grasp, which of :data:`REASONS` it fails.  ``covered`` is checked on the
         grasps within the tilt, ``collision`` on those also covered (a check not run is
-        False); ``holds`` on all.
+        False); ``holds`` on all; for an instance outside the bin only ``outside_bin``.
     seen_fraction : (G,) float64
         The smallest seen fraction over the grasp's switched-on pads (NaN where
         ``covered`` was not checked).
@@ -212,6 +233,9 @@ class InstancePicks:
         Fraction of the part's surface facing the sensor that the scan sees.
     height_mm : float
         Its centre of gravity's height along up.
+    outside_bin : bool
+        Its centre of gravity lies beyond a wall or below the floor (by more than the
+        surface tolerance): the pose cannot be right, and none of its grasps is free.
     """
 
     id: str
@@ -224,6 +248,7 @@ class InstancePicks:
     free: np.ndarray
     exposure: float
     height_mm: float
+    outside_bin: bool = False
 
     def rejected(self) -> dict[str, int]:
         """Rejected grasps per reason (each under its first failed check)."""

@@ -108,8 +108,31 @@ def split_bodies(
         for k, (members, aside, area) in enumerate(found, start=1):
             label = name if len(found) == 1 or not name else f"{name}#{k}"
             bodies.append(BodyTriangles(members, label, area, aside))
-    order = sorted(range(len(bodies)), key=lambda i: -bodies[i].area)  # stable for ties
-    return [bodies[i] for i in order]
+    return [bodies[i] for i in _body_order(vertices, triangles, bodies)]
+
+
+#: Bodies whose areas differ by less than this (relative) are equal in size.
+_EQUAL_AREA = 1e-6
+
+
+def _body_order(vertices, triangles, bodies: list[BodyTriangles]) -> list[int]:
+    """Largest area first; bodies of equal area (within :data:`_EQUAL_AREA`) by the centre
+    of their bounding box, x, then y, then z: a defined order for a file's equal bodies."""
+    by_area = sorted(range(len(bodies)), key=lambda i: -bodies[i].area)
+    centres = []
+    for b in bodies:
+        p = vertices[triangles[b.triangles]].reshape(-1, 3)
+        centres.append(tuple(0.5 * (p.min(axis=0) + p.max(axis=0))) if len(p) else (0.0,) * 3)
+    order: list[int] = []
+    start = 0
+    while start < len(by_area):
+        top = bodies[by_area[start]].area
+        end = start + 1
+        while end < len(by_area) and bodies[by_area[end]].area >= top * (1.0 - _EQUAL_AREA):
+            end += 1
+        order += sorted(by_area[start:end], key=lambda i: centres[i])
+        start = end
+    return order
 
 
 def merged_vertices(vertices: np.ndarray) -> np.ndarray:

@@ -37,7 +37,13 @@ from ...settings import UNITS_TO_MM, check_units
 from .. import Geometry, LoadOptions
 from ..headers import PcdError, PlyError, ply_elements, read_pcd, read_ply
 
-__all__ = ["CLOUD_SUFFIXES", "PointCloudSource", "points_to_geometry", "read_points"]
+__all__ = [
+    "CLOUD_SUFFIXES",
+    "PointCloudSource",
+    "drop_nan_points",
+    "points_to_geometry",
+    "read_points",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -84,7 +90,7 @@ class PointCloudSource:
 
     def load(self, path: Path, options: LoadOptions) -> Geometry:
         sensor, neighbours, std_ratio = _parse_options(options.params)
-        points, normals = read_points(path)
+        points, normals = drop_nan_points(*read_points(path), where=str(path))
         if path.suffix.lower() == ".ply" and len(points) < MIN_POINTS:
             raise InvalidInputError(
                 f"{path}: {len(points)} points are too few for a surface (at least "
@@ -101,6 +107,25 @@ class PointCloudSource:
             outlier_neighbors=neighbours,
             outlier_std=std_ratio,
         )
+
+
+def drop_nan_points(
+    points: np.ndarray, normals: np.ndarray | None = None, *, where: str
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The points (and their normals) without those with a NaN coordinate.
+
+    Scanners write NaN where a ray found no surface; those points are dropped with one
+    warning giving their count.  A cloud of NaN points only is an error.
+    """
+    nan = np.isnan(points).any(axis=1) if len(points) else np.zeros(0, bool)
+    count = int(nan.sum())
+    if not count:
+        return points, normals
+    if count == len(points):
+        raise InvalidInputError(f"{where}: all {count:,} points have NaN coordinates")
+    logger.warning("%s: %s points with NaN coordinates dropped", where, f"{count:,}")
+    keep = ~nan
+    return points[keep], None if normals is None else normals[keep]
 
 
 def read_points(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray | None]:
