@@ -176,3 +176,31 @@ def test_the_cli_names_its_own_option(tmp_path, capsys):
     assert rc == 2 and err.count("\n") == 1
     assert "--source-option: the key 'a' is given twice" in err
     assert not (tmp_path / "g.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("version", "words"),
+    [
+        (None, "the document has no `version`"),
+        ("v1", "the document has no `version`"),
+        ("9.0.0", "written by o3dgrasp 9.0.0, newer than this o3dgrasp"),
+    ],
+)
+def test_a_document_without_version_or_from_a_later_o3dgrasp_is_refused(
+    grasps_file, tmp_path, capsys, version, words
+):
+    doc = json.loads(grasps_file.read_text())
+    if version is None:
+        doc.pop("version")
+    else:
+        doc["version"] = version
+    path = tmp_path / "doc.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InvalidInputError, match=words):
+        read_grasps_document(path)
+    out = tmp_path / "out.csv"
+    assert main(["export", str(path), "-f", "csv", "-o", str(out)]) == 2
+    assert words in capsys.readouterr().err and not out.exists()
+    doc["version"] = "0.1.9"  # an earlier one reads
+    path.write_text(json.dumps(doc))
+    assert read_grasps_document(path).units == "mm"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -308,9 +309,16 @@ def test_bad_flange_and_distances_are_one_line(keys, match):
 # ----------------------------------------------------------------------------- the exports
 
 
+#: The header each --ros writes (ROS 2's std_msgs/Header, ROS 1's with its seq).
+HEADERS = {
+    1: {"seq": 0, "stamp": {"secs": 0, "nsecs": 0}},
+    2: {"stamp": {"sec": 0, "nanosec": 0}},
+}
+
+
 @pytest.mark.parametrize("fixture", ["bracket_doc", "random_doc"])
-@pytest.mark.parametrize("units", ["m", "mm"])
-def test_ros_posearray_round_trip(tmp_path, request, fixture, units):
+@pytest.mark.parametrize("ros", [1, 2])
+def test_ros_posearray_round_trip(tmp_path, request, fixture, ros):
     document = request.getfixturevalue(fixture)
     doc = json.loads(document.read_text())
     for entry in doc["grippers"]:
@@ -318,16 +326,17 @@ def test_ros_posearray_round_trip(tmp_path, request, fixture, units):
             tmp_path,
             document,
             "ros-posearray",
-            "--units",
-            units,
+            "--ros",
+            str(ros),
             "--gripper",
             entry["name"],
             "--frame",
             "part_frame",
         )
         msg = yaml.safe_load(out.read_text())
-        assert msg["header"] == {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "part_frame"}
-        expected = in_units(matrices(entry["grasps"]), 0.001 if units == "m" else 1.0)
+        assert msg["header"] == {**HEADERS[ros], "frame_id": "part_frame"}
+        assert list(msg["header"]) == [*HEADERS[ros], "frame_id"]
+        expected = in_units(matrices(entry["grasps"]), 0.001)
         rebuilt = np.array([pose_matrix(p) for p in msg["poses"]]).reshape(-1, 4, 4)
         assert len(rebuilt) == len(entry["grasps"])
         np.testing.assert_allclose(rebuilt, expected, rtol=0, atol=1e-9)
@@ -350,7 +359,8 @@ def test_ros_posearray_defaults_to_the_selected_gripper_in_metres(tmp_path, brac
 
 
 @pytest.mark.parametrize("fixture", ["bracket_doc", "random_doc"])
-def test_moveit_grasps_round_trip(tmp_path, request, fixture):
+@pytest.mark.parametrize("ros", [1, 2])
+def test_moveit_grasps_round_trip(tmp_path, request, fixture, ros):
     document = request.getfixturevalue(fixture)
     doc = json.loads(document.read_text())
     entry, grasps = grasps_of(doc, "tool120")
@@ -364,15 +374,18 @@ def test_moveit_grasps_round_trip(tmp_path, request, fixture):
         "world",
         "--flange-link",
         "ur_tool0",
+        "--ros",
+        str(ros),
     )
     messages = yaml.safe_load(out.read_text())
     assert [m["id"] for m in messages] == [f"tool120/{g['rank']}" for g in grasps]
     flange_from_tcp = in_units(entry["flange_from_tcp"], 0.001)
     for m, g in zip(messages, grasps, strict=True):
         assert m["grasp_quality"] == g["score"]
-        assert m["grasp_pose"]["header"]["frame_id"] == "world"
+        assert m["grasp_pose"]["header"] == {**HEADERS[ros], "frame_id": "world"}
         for posture in ("pre_grasp_posture", "grasp_posture"):
             assert m[posture]["joint_names"] == [] and m[posture]["points"] == []
+            assert m[posture]["header"] == {**HEADERS[ros], "frame_id": ""}
         assert m["max_contact_force"] == 0.0 and m["allowed_touch_objects"] == []
         # grasp_pose is the flange (the end effector's parent link)
         flange = pose_matrix(m["grasp_pose"]["pose"])
@@ -388,8 +401,12 @@ def test_moveit_grasps_round_trip(tmp_path, request, fixture):
             (approach, entry["approach_distance"]),
             (retreat, entry["retreat_distance"]),
         ):
-            assert move["direction"]["header"]["frame_id"] == "ur_tool0"
-            assert move["desired_distance"] == move["min_distance"] == distance / 1000.0
+            assert move["direction"]["header"] == {**HEADERS[ros], "frame_id": "ur_tool0"}
+            # MoveIt 1's ApproachAndTranslateStage searches at most desired_distance and
+            # accepts a path longer than min_distance: equal distances reject every grasp
+            assert move["desired_distance"] == distance / 1000.0
+            assert 0 < move["min_distance"] < move["desired_distance"]
+            assert move["min_distance"] == pytest.approx(0.5 * move["desired_distance"])
         a = np.array([approach["direction"]["vector"][k] for k in "xyz"])
         r = np.array([retreat["direction"]["vector"][k] for k in "xyz"])
         np.testing.assert_allclose(a, flange_from_tcp[:3, 2], atol=1e-12)
@@ -440,13 +457,71 @@ def test_graspgen_round_trip(tmp_path, request, fixture):
     assert len(g["is_sealed"]) == len(grasps)
 
 
-def test_graspgen_in_mm(tmp_path, bracket_doc):
-    data = json.loads(export(tmp_path, bracket_doc, "graspgen", "--units", "mm").read_text())
-    _, grasps = grasps_of(json.loads(bracket_doc.read_text()))
-    assert data["object"]["scale"] == 1.0
-    np.testing.assert_allclose(
-        data["grasps"]["suction_points"], [x["position"] for x in grasps], atol=1e-9
+@pytest.mark.parametrize("fmt", ["ros-posearray", "moveit-grasps", "graspgen"])
+def test_the_metre_formats_refuse_mm(tmp_path, capsys, bracket_doc, fmt):
+    out = tmp_path / "out"
+    err = failure(capsys, "export", str(bracket_doc), "-f", fmt, "--units", "mm", "-o", str(out))
+    assert f"--units mm: {fmt} is read in metres only" in err and not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["-f", "ros-posearray", "--frame", "/world"], "--frame /world: ROS 2 frame ids"),
+        (["-f", "moveit-grasps", "--flange-link", "/tool0"], "--flange-link /tool0: ROS 2"),
+        (["-f", "csv", "--ros", "1"], "--ros applies to --format ros-posearray or moveit-grasps"),
+        (["-f", "graspgen", "--ros", "2"], "--ros applies to"),
+        (["-f", "ros-posearray", "--decimals", "3"], "--decimals applies to --format csv"),
+        (["-f", "csv", "--decimals", "13"], "--decimals must be an integer from 0 to 12"),
+        (["-f", "csv", "--max-grasps", "0"], "--max-grasps must be an integer >= 1"),
+    ],
+)
+def test_ros_names_and_format_options_are_checked(tmp_path, capsys, bracket_doc, extra, match):
+    out = tmp_path / "out"
+    err = failure(capsys, "export", str(bracket_doc), "-o", str(out), *extra)
+    assert match in err and not out.exists()
+
+
+def test_csv_keeps_mm_and_other_frames(tmp_path, bracket_doc):
+    text = export(tmp_path, bracket_doc, "csv", "--units", "mm").read_text()
+    assert text.startswith("rank,gripper,score,holds,x_mm,y_mm,z_mm,")
+    out = export(tmp_path, bracket_doc, "ros-posearray", "--frame", "obj", name="p.yaml")
+    assert yaml.safe_load(out.read_text())["header"]["frame_id"] == "obj"
+
+
+def test_a_large_ros_file_warns_and_max_grasps_keeps_the_best(tmp_path, capsys, random_doc):
+    doc = json.loads(random_doc.read_text())
+    _, grasps = grasps_of(doc, "tool120")
+    grasps[:] = [dict(grasps[k % len(grasps)], rank=k + 1) for k in range(1500)]
+    many = tmp_path / "many.json"
+    many.write_text(json.dumps(doc))
+    out = tmp_path / "big.yaml"
+    assert main(["export", str(many), "-f", "ros-posearray", "-g", "tool120", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert out.stat().st_size > 128 * 1024
+    assert err.count("\n") == 1 and err.startswith("o3dgrasp: warning: ")
+    n = int(re.search(r"--max-grasps (\d+)", err).group(1))
+    small = tmp_path / "small.yaml"
+    assert (
+        main(
+            [
+                "-q",
+                "export",
+                str(many),
+                "-f",
+                "ros-posearray",
+                "-g",
+                "tool120",
+                "-o",
+                str(small),
+                "--max-grasps",
+                str(n),
+            ]
+        )
+        == 0
     )
+    assert small.stat().st_size <= 128 * 1024 and capsys.readouterr().err == ""
+    assert len(yaml.safe_load(small.read_text())["poses"]) == n
 
 
 def _csv_matrices(rows: list[dict], rotation: str, unit: str) -> np.ndarray:
@@ -499,12 +574,23 @@ def test_csv_round_trip(tmp_path, request, fixture, rotation, units):
     rows = list(csv.DictReader(io.StringIO(text)))
     assert [int(r["rank"]) for r in rows] == [g["rank"] for g in grasps]
     assert {r["gripper"] for r in rows} == {"tool120"}
-    assert [float(r["score"]) for r in rows] == [g["score"] for g in grasps]
+    places = 6 if units == "m" else 4
+    for r in rows:  # fixed-point, never an exponent
+        for key in header[4:7]:
+            assert re.fullmatch(rf"-?\d+\.\d{{{places}}}", r[key]), r[key]
+        for key in (*header[7:], "score"):
+            assert re.fullmatch(r"-?\d+\.\d{1,6}", r[key]), r[key]
+    np.testing.assert_allclose(
+        [float(r["score"]) for r in rows], [g["score"] for g in grasps], rtol=0, atol=0.5e-6
+    )
     assert [r["holds"] for r in rows] == [
         "" if g["holds"] is None else str(g["holds"]).lower() for g in grasps
     ]
     expected = in_units(matrices(grasps), 0.001 if units == "m" else 1.0)
-    np.testing.assert_allclose(_csv_matrices(rows, rotation, units), expected, rtol=0, atol=1e-9)
+    rebuilt = _csv_matrices(rows, rotation, units)
+    half = 0.5 * 10.0**-places  # half a unit in the last place
+    np.testing.assert_allclose(rebuilt[:, :3, 3], expected[:, :3, 3], rtol=0, atol=half + 1e-12)
+    np.testing.assert_allclose(rebuilt[:, :3, :3], expected[:, :3, :3], rtol=0, atol=5e-6)
 
 
 def test_csv_rotation_columns_against_known_angles(tmp_path, bracket_doc):
@@ -533,7 +619,7 @@ def test_csv_rotation_columns_against_known_angles(tmp_path, bracket_doc):
 
     abc = row("euler-zyx-deg")
     np.testing.assert_allclose(
-        [float(abc[k]) for k in ("a_deg", "b_deg", "c_deg")], [30.0, 20.0, 10.0], atol=1e-9
+        [float(abc[k]) for k in ("a_deg", "b_deg", "c_deg")], [30.0, 20.0, 10.0], atol=0.5e-6
     )
     assert [float(abc[k]) for k in ("x_mm", "y_mm", "z_mm")] == [1.0, 2.0, 3.0]
     # rotation vector: the axis times the angle, radians (from the matrix by hand)
@@ -542,16 +628,30 @@ def test_csv_rotation_columns_against_known_angles(tmp_path, bracket_doc):
     axis /= 2 * np.sin(angle)
     rv = row("rotvec")
     np.testing.assert_allclose(
-        [float(rv[k]) for k in ("rx_rad", "ry_rad", "rz_rad")], angle * axis, atol=1e-12
+        [float(rv[k]) for k in ("rx_rad", "ry_rad", "rz_rad")], angle * axis, atol=0.5e-6
     )
     # quaternion: w = cos(angle / 2), (x, y, z) = sin(angle / 2) axis, both orders
     q = np.array([*(np.sin(angle / 2) * axis), np.cos(angle / 2)])
     xyzw, wxyz = row("quat-xyzw"), row("quat-wxyz")
-    np.testing.assert_allclose([float(xyzw[k]) for k in ("qx", "qy", "qz", "qw")], q, atol=1e-12)
+    np.testing.assert_allclose([float(xyzw[k]) for k in ("qx", "qy", "qz", "qw")], q, atol=0.5e-6)
     assert list(wxyz)[7:] == ["qw", "qx", "qy", "qz"]
     np.testing.assert_allclose(
-        [float(wxyz[k]) for k in ("qw", "qx", "qy", "qz")], q[[3, 0, 1, 2]], atol=1e-12
+        [float(wxyz[k]) for k in ("qw", "qx", "qy", "qz")], q[[3, 0, 1, 2]], atol=0.5e-6
     )
+
+
+@pytest.mark.parametrize("decimals", [0, 3, 9])
+def test_csv_decimals_write_every_number_with_n(tmp_path, bracket_doc, decimals):
+    default = list(csv.reader(io.StringIO(export(tmp_path, bracket_doc, "csv").read_text())))
+    given = export(tmp_path, bracket_doc, "csv", "--decimals", str(decimals), name="d.csv")
+    rows = list(csv.reader(io.StringIO(given.read_text())))
+    assert rows[0] == default[0]  # the same header
+    pattern = rf"-?\d+\.\d{{{decimals}}}" if decimals else r"-?\d+"
+    for mine, theirs in zip(rows[1:], default[1:], strict=True):
+        for column in (2, *range(4, len(mine))):
+            assert re.fullmatch(pattern, mine[column]), mine[column]
+            # within half a unit in the last place of the default's value
+            assert abs(float(mine[column]) - float(theirs[column])) <= 0.5 * 10.0**-decimals + 1e-6
 
 
 def test_export_to_standard_output(bracket_doc, capsys):
@@ -707,5 +807,9 @@ def test_a_gripper_without_grasps_exports_empty_lists(tmp_path, bracket_doc):
     path = _broken(tmp_path, bracket_doc, lambda d: grasps_of(d)[0].update(grasps=[]))
     assert yaml.safe_load(export(tmp_path, path, "ros-posearray").read_text())["poses"] == []
     assert yaml.safe_load(export(tmp_path, path, "moveit-grasps").read_text()) == []
-    assert json.loads(export(tmp_path, path, "graspgen").read_text())["grasps"]["transforms"] == []
+    # GraspGen's documented loading, np.array(transforms)[np.array(object_in_gripper)],
+    # fails on empty lists: such a gripper is refused
+    out = tmp_path / "g.json"
+    assert main(["-q", "export", str(path), "-f", "graspgen", "-o", str(out)]) == 2
+    assert not out.exists()
     assert export(tmp_path, path, "csv").read_text().count("\n") == 1

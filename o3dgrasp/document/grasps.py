@@ -355,6 +355,24 @@ class GripperGrasps:
     def __len__(self) -> int:
         return len(self.ranks)
 
+    def first(self, count: int) -> GripperGrasps:
+        """The best *count* grasps (the first in rank order)."""
+        import dataclasses
+
+        cut = {
+            f.name: getattr(self, f.name)[:count]
+            for f in dataclasses.fields(self)
+            if f.name in _PER_GRASP and getattr(self, f.name) is not None
+        }
+        return dataclasses.replace(self, **cut)
+
+
+#: The fields of :class:`GripperGrasps` with one entry per grasp.
+_PER_GRASP = (
+    "ranks", "scores", "holds", "pads_on", "sealed", "object_from_tcp", "object_from_flange",
+    "pre_grasp",
+)  # fmt: skip
+
 
 @dataclass(frozen=True, slots=True)
 class GraspsDocument:
@@ -418,6 +436,7 @@ def read_grasps_document(path: str | os.PathLike[str]) -> GraspsDocument:
     units = document_units(doc, where=where)
     if not isinstance(doc["grippers"], list) or not doc["grippers"]:
         raise InvalidInputError(f"{where}: `grippers` must be a non-empty list")
+    check_version(doc, where=where)
     grippers = tuple(_gripper(where, i, g) for i, g in enumerate(doc["grippers"], 1))
     names = [g.name for g in grippers]
     twice = next((n for n in names if names.count(n) > 1), None)
@@ -443,6 +462,26 @@ def read_grasps_document(path: str | os.PathLike[str]) -> GraspsDocument:
         grippers=grippers,
         data=doc,
     )
+
+
+def check_version(doc: dict, *, where: str) -> str:
+    """The o3dgrasp version that wrote *doc*; refused when absent or of a later major version
+    (whose layout this one cannot know)."""
+    from .. import __version__
+
+    version = doc.get("version")
+    major = version.split(".")[0] if isinstance(version, str) else ""
+    if not major.isdigit():
+        raise InvalidInputError(
+            f"{where}: the document has no `version` (o3dgrasp writes one): not a grasps "
+            "document of `o3dgrasp grasp --out`"
+        )
+    if int(major) > int(__version__.split(".")[0]):
+        raise InvalidInputError(
+            f"{where}: written by o3dgrasp {version}, newer than this o3dgrasp {__version__}: "
+            "update o3dgrasp to read it"
+        )
+    return version
 
 
 def _is_number(value: object) -> bool:

@@ -26,6 +26,9 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FORMATS",
+    "METRE_FORMATS",
+    "ROS_FORMATS",
+    "ROS_VERSIONS",
     "ROTATIONS",
     "UNITS",
     "ExportOptions",
@@ -45,6 +48,12 @@ FORMATS = {
 ROTATIONS = ("quat-xyzw", "quat-wxyz", "rotvec", "euler-zyx-deg")
 #: Length units of the exports.
 UNITS = ("m", "mm")
+#: The formats ROS software reads: metres (REP 103) and ROS frame names.
+ROS_FORMATS = ("ros-posearray", "moveit-grasps")
+#: The formats whose readers take metres only.
+METRE_FORMATS = (*ROS_FORMATS, "graspgen")
+#: The ROS versions whose headers the ROS formats write.
+ROS_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,13 +63,18 @@ class ExportOptions:
     ``units``: lengths (translations, distances); ``frame``: the ``frame_id`` of the
     poses (the part file's frame, as the robot's TF tree names it); ``rotation``: the CSV
     rotation columns; ``flange_link``: the MoveIt end effector's parent link (the
-    flange), the frame of the approach and retreat directions.
+    flange), the frame of the approach and retreat directions; ``ros``: the ROS whose
+    headers the ROS exports write (1: ``seq`` and ``stamp {secs, nsecs}``, 2: ``stamp
+    {sec, nanosec}``); ``decimals``: the CSV's decimals of every number (None: 6 for
+    positions in m, 4 in mm, at most 6 for rotations and scores).
     """
 
     units: str = "m"
     frame: str = "object"
     rotation: str = "quat-xyzw"
     flange_link: str = "tool0"
+    ros: int = 2
+    decimals: int | None = None
 
 
 def read_document(path) -> GraspsDocument:

@@ -34,8 +34,13 @@ def quaternions_xyzw(poses: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(poses[:, :3, :3]).as_quat(canonical=True) + 0.0
 
 
-def header(frame_id: str) -> dict:
-    """A ROS 2 std_msgs/Header: time zero (\"now\" is the publisher's), the frame."""
+def header(frame_id: str, ros: int = 2) -> dict:
+    """A std_msgs/Header of ROS *ros*: time zero ("now" is the publisher's), the frame.
+
+    ROS 2's has ``stamp {sec, nanosec}``; ROS 1's a ``seq`` and ``stamp {secs, nsecs}``.
+    """
+    if ros == 1:
+        return {"seq": 0, "stamp": {"secs": 0, "nsecs": 0}, "frame_id": frame_id}
     return {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": frame_id}
 
 

@@ -10,7 +10,10 @@ the TCP orientation in the part file's frame as ``--rotation`` asks:
 - ``euler-zyx-deg``: ``a_deg, b_deg, c_deg``, R = Rz(A) · Ry(B) · Rx(C), degrees (KUKA's
   A B C; at B = ±90° only A - C or A + C is defined, and C is written 0).
 
-Every rotation comes from the grasp's ``matrix`` through scipy's ``Rotation``.
+Every rotation comes from the grasp's ``matrix`` through scipy's ``Rotation``.  Numbers
+are fixed-point, never in exponent notation: positions with 6 decimals in m and 4 in mm,
+rotations and scores with at most 6 (trailing zeros dropped); ``--decimals N`` writes
+every number with N.
 """
 
 from __future__ import annotations
@@ -63,10 +66,40 @@ def _holds(value: bool | None) -> str:
     return "" if value is None else "true" if value else "false"
 
 
+#: Default decimals of positions per unit (1e-6 m, 1e-4 mm: a micrometre and finer than
+#: any robot repeats), and at most this many for rotations and scores.
+POSITION_DECIMALS = {"m": 6, "mm": 4}
+DECIMALS = 6
+
+
+def fixed(values: np.ndarray, decimals: int, *, trim: bool = False) -> list[str]:
+    """Each value in fixed-point notation with *decimals* decimals (never an exponent;
+    -0 as 0); with *trim*, trailing zeros dropped (at most *decimals*)."""
+    texts = []
+    for v in np.asarray(values, dtype=np.float64).ravel().tolist():
+        text = f"{v:.{decimals}f}"
+        if text.lstrip("-").strip("0.") == "":
+            text = text.lstrip("-")  # -0.000 is 0.000
+        if trim and "." in text:
+            text = text.rstrip("0")
+            text += "0" if text.endswith(".") else ""
+        texts.append(text)
+    return texts
+
+
 def export(document: GraspsDocument, grasps: GripperGrasps, options: ExportOptions) -> bytes:
     unit = options.units
     poses = scaled(grasps.object_from_tcp, length_factor(document.units, unit))
     rotation = rotation_columns(poses[:, :3, :3], options.rotation)
+    given = options.decimals
+    places = POSITION_DECIMALS[unit] if given is None else given
+    trim = given is None  # the defaults write at most DECIMALS for rotations and scores
+    angle_places = DECIMALS if given is None else given
+    scores = fixed(grasps.scores, angle_places, trim=trim)
+    positions = np.array(fixed(poses[:, :3, 3], places), dtype=object).reshape(-1, 3)
+    angles = np.array(fixed(rotation, angle_places, trim=trim), dtype=object).reshape(
+        len(rotation), len(ROTATION_COLUMNS[options.rotation])
+    )
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(
@@ -86,10 +119,10 @@ def export(document: GraspsDocument, grasps: GripperGrasps, options: ExportOptio
             [
                 rank,
                 grasps.name,
-                repr(float(grasps.scores[i])),
+                scores[i],
                 _holds(grasps.holds[i]),
-                *map(repr, poses[i, :3, 3].tolist()),
-                *map(repr, rotation[i].tolist()),
+                *positions[i],
+                *angles[i],
             ]
         )
     return out.getvalue().encode("utf-8")

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..errors import InvalidInputError
 from ._convert import length_factor, scaled
 
 if TYPE_CHECKING:
@@ -43,6 +44,11 @@ def graspgen_document(
     document: GraspsDocument, grasps: GripperGrasps, options: ExportOptions
 ) -> dict:
     """The GraspGen suction-grasp document as a dict."""
+    if not len(grasps):
+        raise InvalidInputError(
+            f"{document.path}: gripper {grasps.name} has no grasps: GraspGen's loader "
+            "(np.array(transforms)[np.array(object_in_gripper)]) cannot index empty lists"
+        )
     factor = length_factor(document.units, options.units)
     transforms = (
         scaled(grasps.object_from_tcp, factor) @ CUP_FROM_TCP

@@ -1,4 +1,5 @@
-"""``ros-posearray``: the TCP poses as a ROS 2 geometry_msgs/PoseArray in YAML.
+"""``ros-posearray``: the TCP poses as a geometry_msgs/PoseArray in YAML (ROS 2, or ROS 1
+with ``--ros 1``).
 
 One pose per grasp, in rank order, in the part file's frame (``header.frame_id`` =
 ``--frame``); positions in ``--units``, orientation the unit quaternion (x, y, z, w) with
@@ -22,7 +23,7 @@ __all__ = ["export", "pose_array"]
 def pose_array(document: GraspsDocument, grasps: GripperGrasps, options: ExportOptions) -> dict:
     """The PoseArray message as a dict."""
     poses = scaled(grasps.object_from_tcp, length_factor(document.units, options.units))
-    return {"header": header(options.frame), "poses": pose_messages(poses)}
+    return {"header": header(options.frame, options.ros), "poses": pose_messages(poses)}
 
 
 def export(document: GraspsDocument, grasps: GripperGrasps, options: ExportOptions) -> bytes:
