@@ -24,15 +24,18 @@ if TYPE_CHECKING:
 __all__ = [
     "array_2d",
     "choice",
+    "coordinate",
     "finite_rows",
     "integer",
     "known_keys",
+    "length",
     "number",
     "positive",
     "readable_file",
     "rigid_transform",
     "rigid_transforms",
     "vector",
+    "within_reach",
 ]
 
 
@@ -71,6 +74,36 @@ def number(
 def positive(name: str, value: object, *, where: str | None = None) -> float:
     """A finite number > 0."""
     return number(name, value, low=0.0, low_open=True, where=where)
+
+
+#: The longest length a gripper or part file may give: 10 m.  Beyond it a value is a
+#: typo or a unit mistake, and rasterising it would ask for more memory than any machine has.
+MAX_LENGTH_MM = 10_000.0
+
+
+def length(
+    name: str, value: object, *, where: str | None = None, low: float = 0.0, low_open: bool = True
+) -> float:
+    """A length in mm: finite, above *low* (> by default, >= without *low_open*), at most
+    :data:`MAX_LENGTH_MM`."""
+    return number(name, value, low=low, low_open=low_open, high=MAX_LENGTH_MM, where=where)
+
+
+def coordinate(name: str, value: object, *, where: str | None = None) -> float:
+    """A position along an axis in mm: finite, within :data:`MAX_LENGTH_MM` of the origin."""
+    return number(name, value, low=-MAX_LENGTH_MM, high=MAX_LENGTH_MM, where=where)
+
+
+def within_reach(points_mm: np.ndarray, *, where: str, what: str) -> None:
+    """Refuse points (mm) farther than :data:`MAX_LENGTH_MM` from the origin along an axis."""
+    import numpy as np
+
+    reach = float(np.abs(points_mm).max(initial=0.0))
+    if reach > MAX_LENGTH_MM:
+        raise InvalidInputError(
+            f"{where}: {what} reaches {reach:,.0f} mm from the TCP, more than "
+            f"{MAX_LENGTH_MM:,.0f} mm (10 m): check its units (`mesh_units`)"
+        )
 
 
 def integer(name: str, value: object, *, low: int = 1, where: str | None = None) -> int:
@@ -243,6 +276,11 @@ def rigid_transform(name: str, value: object, *, where: str | None = None) -> np
         )
     rows = [vector(f"{name} row {i + 1}", r, 4, where=where) for i, r in enumerate(rows)]
     m = rigid_transforms([rows], name=name, where=where)[0]
+    if float(np.abs(m[:3, 3]).max()) > MAX_LENGTH_MM:
+        raise InvalidInputError(
+            f"{_prefix(where)}`{name}`'s translation {m[:3, 3].tolist()} is more than "
+            f"{MAX_LENGTH_MM:,.0f} mm (10 m) from the origin"
+        )
     r = m[:3, :3]
     if float(np.abs(r.T @ r - np.eye(3)).max()) > 1e-12:
         m[:3, :3] = Rotation.from_matrix(r).as_matrix()

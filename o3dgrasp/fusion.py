@@ -16,6 +16,7 @@ import numpy as np
 
 from . import clearance
 from . import heatmaps as hm
+from ._memory import MEMORY_SHARE, available_memory_bytes
 from .contact import pad_overlaps_at
 from .errors import InvalidInputError
 from .gripper import AnglePlan, Gripper
@@ -28,6 +29,7 @@ __all__ = [
     "AngleMaps",
     "angle_maps",
     "available_memory_bytes",
+    "check_plane_fit",
     "fuse",
     "normalise",
     "term_maxima",
@@ -42,34 +44,15 @@ __all__ = [
 _BYTES_PER_PIXEL = 300.0
 _BYTES_PER_GRIPPER_PIXEL = 160.0
 _BYTES_PER_ANGLE_PIXEL = 2 * 12.0
-#: The share of the available memory a run may plan to use.
-_MEMORY_SHARE = 0.8
-
-
-def available_memory_bytes() -> int:
-    """The memory this machine can give a run now (Linux: MemAvailable), in bytes."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    import os
-
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 8 * 2**30
 
 
 def view_pixels_that_fit(plans: Sequence[AnglePlan], *, memory_bytes: int | None = None) -> int:
     """The largest view (pixels) a run of grippers with these *plans* fits in memory.
 
-    *memory_bytes* defaults to :data:`_MEMORY_SHARE` of :func:`available_memory_bytes`.
+    *memory_bytes* defaults to :data:`MEMORY_SHARE` of :func:`available_memory_bytes`.
     """
     if memory_bytes is None:
-        memory_bytes = int(_MEMORY_SHARE * available_memory_bytes())
+        memory_bytes = int(MEMORY_SHARE * available_memory_bytes())
     per_pixel = _BYTES_PER_PIXEL + sum(
         _BYTES_PER_GRIPPER_PIXEL + _BYTES_PER_ANGLE_PIXEL * len(p.angles_deg) for p in plans
     )
@@ -142,6 +125,37 @@ def view_spectra(
     )
 
 
+def _too_large_for_plane_fit(gripper: Gripper, px: float, coarser: float) -> InvalidInputError:
+    return InvalidInputError(
+        f"{gripper.path}: {gripper.name} is {2 * gripper.radius_mm:g} mm across, too "
+        f"large at {px:g} mm pixels for the exact plane fit of the smoothness map: use "
+        f"--pixel-size {coarser:g} or more (or --smoothness paper)"
+    )
+
+
+#: Cells across the coarse footprint :func:`check_plane_fit` estimates from.
+_ESTIMATE_CELLS = 400
+
+
+def check_plane_fit(gripper: Gripper, settings: Settings) -> None:
+    """Refuse, before its footprints are rasterised at the run's pixel, a gripper that is
+    surely too large for the exact plane fit (:func:`angle_maps` checks it exactly).
+
+    The pixel its moments need does not depend on the pixel they are counted at (they grow
+    with the sixth power of the footprint's size in pixels), so a coarse raster tells it;
+    5 % spare for the coarse raster's edges.
+    """
+    px = settings.pixel_size_mm
+    if settings.smoothness_mode != "plane":
+        return
+    coarse = max(px, 2 * gripper.radius_mm / _ESTIMATE_CELLS)
+    if coarse == px:
+        return  # small enough to be checked exactly, cheaply, later
+    needed = hm.moment_pixel_mm(gripper.footprint(coarse), pixel_size_mm=coarse)
+    if needed > 1.05 * px:
+        raise _too_large_for_plane_fit(gripper, px, needed)
+
+
 def angle_maps(
     part: Part,
     view: View,
@@ -156,11 +170,7 @@ def angle_maps(
     if settings.smoothness_mode == "plane":
         coarser = hm.plane_moment_pixel_mm(plan.footprints.any(axis=0), pixel_size_mm=px)
         if coarser is not None:
-            raise InvalidInputError(
-                f"{gripper.path}: {gripper.name} is {2 * gripper.radius_mm:g} mm across, too "
-                f"large at {px:g} mm pixels for the exact plane fit of the smoothness map: use "
-                f"--pixel-size {coarser:g} or more (or --smoothness paper)"
-            )
+            raise _too_large_for_plane_fit(gripper, px, coarser)
     height_range = _height_range_mm(view)
     # Where all material under the footprint lies within the compliance of the anchor (all
     # of a view whose heights span less), the FFT counts are the contact counts already.

@@ -53,6 +53,7 @@ __all__ = [
     "correlate_counts",
     "correlate_spectrum",
     "count_spectrum",
+    "moment_pixel_mm",
     "overlap_counts",
     "paper_roughness",
     "part_spectra",
@@ -139,13 +140,28 @@ def plane_moment_pixel_mm(footprint: np.ndarray, *, pixel_size_mm: float) -> flo
     The moment n * Sxx grows with the sixth power of the footprint's size in pixels, so a
     pad too large for exact moments fits at a coarser pixel.
     """
+    moment = _plane_moment(footprint)
+    if moment < _MOMENT_LIMIT:
+        return None
+    return _moment_pixel_mm(moment, pixel_size_mm)
+
+
+def moment_pixel_mm(footprint: np.ndarray, *, pixel_size_mm: float) -> float:
+    """The finest pixel (mm, rounded up to 0.1) at which the plane moments of the shape
+    *footprint* (rasterised at *pixel_size_mm*) are exact, whether or not they are here."""
+    return _moment_pixel_mm(_plane_moment(footprint), pixel_size_mm)
+
+
+def _plane_moment(footprint: np.ndarray) -> float:
+    """n * max(Sxx, Syy) of a footprint, in its pixels (what must stay below 2**53)."""
     footprint = _check_footprint(footprint)
     kh, kw = footprint.shape
     di, dj = np.mgrid[-(kh // 2) : kh // 2 + 1, -(kw // 2) : kw // 2 + 1].astype(np.float64)
     n = float(footprint.sum())
-    moment = n * max(float((footprint * dj * dj).sum()), float((footprint * di * di).sum()))
-    if moment < _MOMENT_LIMIT:
-        return None
+    return n * max(float((footprint * dj * dj).sum()), float((footprint * di * di).sum()))
+
+
+def _moment_pixel_mm(moment: float, pixel_size_mm: float) -> float:
     needed = pixel_size_mm * (moment / _MOMENT_LIMIT) ** (1 / 6) * 1.02
     return math.ceil(needed * 10.0) / 10.0
 

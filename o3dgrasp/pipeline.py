@@ -14,7 +14,7 @@ import math
 import time
 from collections.abc import Sequence
 
-from .fusion import angle_maps, fuse, view_pixels_that_fit, view_spectra
+from .fusion import angle_maps, check_plane_fit, fuse, view_pixels_that_fit, view_spectra
 from .grasps import cell_picks, ranked_grasps
 from .gripper import AnglePlan, Gripper, angle_plan
 from .holding import Load, part_load
@@ -68,6 +68,8 @@ def generate_grasps(
     if not grippers:
         raise ValueError("generate_grasps needs at least one gripper")
     load = part_load(part, settings)
+    for g in grippers:  # a gripper too large for the run fails before its rasters are made
+        check_plane_fit(g, settings)
     plans = [
         angle_plan(g, pixel_size_mm=settings.pixel_size_mm, angle_step_deg=settings.angle_step_deg)
         for g in grippers

@@ -110,7 +110,7 @@ _RANGES = {
     "pixel_size_mm": (0.0, True, math.inf),
     "pick_tolerance": (0.0, False, 1.0),
     "min_view_fraction": (0.0, False, 1.0),
-    "angle_step_deg": (0.0, True, 360.0),
+    "angle_step_deg": (0.5, False, 360.0),  # MIN_ANGLE_STEP_DEG: at most 720 angles
     "density_g_cm3": (0.0, True, math.inf),
     "mass_kg": (0.0, True, math.inf),
     "accel_m_s2": (0.0, False, math.inf),

@@ -97,7 +97,7 @@ CIRCLE = '[[pads]]\nshape = "circle"\ndiameter = 20\n'
         ('[[pads]]\nshape = "hexagon"\ndiameter = 20\n', "unknown pad shape 'hexagon'"),
         (
             '[[pads]]\nshape = "circle"\ndiameter = -5\n',
-            "`[[pads]] #1 diameter` must be finite and > 0, got -5",
+            "`[[pads]] #1 diameter` must be finite and > 0 and <= 10000, got -5",
         ),
         ('[[pads]]\nshape = "rect"\nwidth = 0\nheight = 3\n', "width` must be finite and > 0"),
         ('[[pads]]\nshape = "rect"\nwidth = 5\n', "needs `width` and `height`"),

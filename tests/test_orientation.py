@@ -225,7 +225,7 @@ def test_switchable_maps_agree_with_a_direct_gather(rng):
         ),
         ({"pad_min_overlap": 1.5}, "`pad_min_overlap` must be in (0, 1]"),
         ({"switchable": "yes"}, "`switchable` must be true or false"),
-        ({"angle_step": 0}, "`angle_step` must be finite and > 0"),
+        ({"angle_step": 0}, "`angle_step` must be finite and >= 0.5 and <= 360, got 0"),
         ({"vacuum_kpa": -60}, "`vacuum_kpa` must be finite and > 0"),
         ({"vacuum_kpa": 500}, "`vacuum_kpa` must be finite and > 0 and <= 101.325"),
     ],

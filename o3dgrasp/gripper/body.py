@@ -16,6 +16,7 @@ map from the view's image grid into the gripper frame, the same half-open edges)
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,8 +35,14 @@ __all__ = [
     "body_symmetric",
 ]
 
-#: Height of the bands a mesh element is sliced into, mm (the ``band`` key).
+logger = logging.getLogger(__name__)
+
+#: Height of the bands a mesh element is sliced into, mm (the ``band`` key); ``band`` may
+#: not be finer than MIN_BAND_MM, and is raised (with a warning) so that an element has at
+#: most MAX_BANDS bands.
 DEFAULT_BAND_MM = 2.0
+MIN_BAND_MM = 0.1
+MAX_BANDS = 500
 SHAPES = ("cylinder", "box", "mesh")
 _KEYS = {
     "cylinder": {"shape", "diameter", "x", "y", "z_min", "z_max"},
@@ -248,17 +255,17 @@ def _solid(shape: str, table: dict, *, path: str, where: str) -> BodyElement:
                 f"{path}: {where}: a {shape} needs {', '.join(f'`{k}`' for k in required)}, "
                 "`z_min` and `z_max`"
             )
-    z_min = _checks.number(f"{where} z_min", table["z_min"], low=0.0, where=path)
-    z_max = _checks.number(f"{where} z_max", table["z_max"], low=z_min, low_open=True, where=path)
+    z_min = _checks.length(f"{where} z_min", table["z_min"], low_open=False, where=path)
+    z_max = _checks.length(f"{where} z_max", table["z_max"], low=z_min, where=path)
     sizes = {
-        f"{key}_mm": _checks.positive(f"{where} {key}", table[key], where=path) for key in required
+        f"{key}_mm": _checks.length(f"{where} {key}", table[key], where=path) for key in required
     }
     return BodyElement(
         shape,
         z_min,
         z_max,
-        x_mm=_checks.number(f"{where} x", table.get("x", 0.0), where=path),
-        y_mm=_checks.number(f"{where} y", table.get("y", 0.0), where=path),
+        x_mm=_checks.coordinate(f"{where} x", table.get("x", 0.0), where=path),
+        y_mm=_checks.coordinate(f"{where} y", table.get("y", 0.0), where=path),
         angle_deg=_checks.number(f"{where} angle", table.get("angle", 0.0), where=path),
         source=where,
         **sizes,
@@ -273,17 +280,33 @@ def _mesh_bands(table: dict, *, path: str, where: str) -> list[BodyElement]:
     name = table.get("mesh")
     if not isinstance(name, str):
         raise InvalidInputError(f"{path}: {where}: `mesh` must be a file path, got {name!r}")
-    band = _checks.positive(f"{where} band", table.get("band", DEFAULT_BAND_MM), where=path)
+    band = _checks.number(
+        f"{where} band", table.get("band", DEFAULT_BAND_MM), low=MIN_BAND_MM, high=1e4, where=path
+    )
     full = Path(path).parent / name if path != "<memory>" else Path(name)
     vertices, triangles = read_mesh(full)
     units = table.get("mesh_units", "mm")
     part = make_part(vertices, triangles, path=str(full), units=units)
     v, t = part.vertices_mm, part.triangles
+    _checks.within_reach(v, where=str(full), what=f"the body mesh of {where} (mesh_units = {units})")
     if v[:, 2].max() > _BELOW_TOLERANCE_MM:
         raise InvalidInputError(
             f"{full}: the body mesh of {where} reaches {v[:, 2].max():g} mm below the contact "
             "plane (z > 0 is towards the part; the contact plane is z = 0)"
         )
+    height = float(-v[:, 2].min(initial=0.0))
+    if height / band > MAX_BANDS:
+        wider = math.ceil(height / MAX_BANDS * 10.0) / 10.0
+        logger.warning(
+            "%s: %s: `band` = %g mm slices its %g mm into more than %d bands; using %g mm",
+            path,
+            where,
+            band,
+            height,
+            MAX_BANDS,
+            wider,
+        )
+        band = wider
     solid = _solid_cells(v, t)
     cell, low, high = solid.cells
     bands = []

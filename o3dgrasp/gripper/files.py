@@ -61,7 +61,7 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
     if not isinstance(gname, str) or not gname.strip():
         raise InvalidInputError(f"{path}: `name` must be a non-empty string, got {gname!r}")
     kind = kind_named(data.get("kind", "vacuum"), where=path)
-    compliance = _checks.positive("compliance", data.get("compliance", 1.0), where=path)
+    compliance = _checks.length("compliance", data.get("compliance", 1.0), where=path)
     common = {"path": path, **_holding_keys(path, kind, data), **_robot_keys(path, data)}
     common.update(body_elements(data, path=path))
     has_pads, has_mesh = "pads" in data, "mesh" in data
@@ -84,6 +84,7 @@ def gripper_from_dict(data: dict, *, path: str = "<memory>", name: str = "grippe
             **common,
         )
         _check_disjoint(gripper)
+        gripper.kind.check(gripper, data)
         return gripper
     tolerance = _checks.positive(
         "contact_tolerance", data.get("contact_tolerance", 0.5), where=path
@@ -110,13 +111,10 @@ def _holding_keys(path: str, kind: Kind, data: dict) -> dict:
     if fraction > 1:
         raise InvalidInputError(f"{path}: `pad_min_overlap` must be in (0, 1], got {fraction!r}")
     out["pad_min_overlap"] = fraction
-    if "angle_step" in data:
-        step = _checks.positive("angle_step", data["angle_step"], where=path)
-        if step > 360:
-            raise InvalidInputError(
-                f"{path}: `angle_step` must be in (0, 360] degrees, got {step!r}"
-            )
-        out["angle_step_deg"] = step
+    if "angle_step" in data:  # at most 720 angles: the footprints of each are rasterised
+        out["angle_step_deg"] = _checks.number(
+            "angle_step", data["angle_step"], low=0.5, high=360.0, where=path
+        )
     check_kind_keys(kind, data, path=path)
     out.update(kind.read(data, path=path))
     return out
@@ -131,7 +129,7 @@ def _robot_keys(path: str, data: dict) -> dict:
             "is flange_from_tcp = translation(0, 0, L))"
         )
     if "tool_length" in data:
-        length = _checks.number("tool_length", data["tool_length"], low=0.0, where=path)
+        length = _checks.length("tool_length", data["tool_length"], low_open=False, where=path)
         out["flange_from_tcp"] = flange_from_tool_length(length)
     elif "flange_from_tcp" in data:
         out["flange_from_tcp"] = _checks.rigid_transform(
@@ -141,7 +139,7 @@ def _robot_keys(path: str, data: dict) -> dict:
         ("approach_distance", DEFAULT_APPROACH_DISTANCE_MM),
         ("retreat_distance", DEFAULT_RETREAT_DISTANCE_MM),
     ):
-        out[f"{key}_mm"] = _checks.number(key, data.get(key, default), low=0.0, where=path)
+        out[f"{key}_mm"] = _checks.length(key, data.get(key, default), low_open=False, where=path)
     return out
 
 
@@ -171,8 +169,8 @@ def _pad(source: str, index: int, table: dict) -> Pad:
             f"{source}: {where}: unknown pad shape {shape!r} (expected one of {', '.join(_PAD_KEYS)})"
         )
     _checks.known_keys(table, _PAD_KEYS[shape], where=source, what=where)
-    x = _checks.number(f"{where} x", table.get("x", 0.0), where=source)
-    y = _checks.number(f"{where} y", table.get("y", 0.0), where=source)
+    x = _checks.coordinate(f"{where} x", table.get("x", 0.0), where=source)
+    y = _checks.coordinate(f"{where} y", table.get("y", 0.0), where=source)
     if shape == "circle":
         if "diameter" not in table:
             raise InvalidInputError(f"{source}: {where}: a circle pad needs `diameter`")
@@ -180,7 +178,7 @@ def _pad(source: str, index: int, table: dict) -> Pad:
             "circle",
             x,
             y,
-            diameter_mm=_checks.positive(f"{where} diameter", table["diameter"], where=source),
+            diameter_mm=_checks.length(f"{where} diameter", table["diameter"], where=source),
         )
     for key in ("width", "height"):
         if key not in table:
@@ -189,8 +187,8 @@ def _pad(source: str, index: int, table: dict) -> Pad:
         "rect",
         x,
         y,
-        width_mm=_checks.positive(f"{where} width", table["width"], where=source),
-        height_mm=_checks.positive(f"{where} height", table["height"], where=source),
+        width_mm=_checks.length(f"{where} width", table["width"], where=source),
+        height_mm=_checks.length(f"{where} height", table["height"], where=source),
         angle_deg=_checks.number(f"{where} angle", table.get("angle", 0.0), where=source),
     )
 
@@ -202,6 +200,7 @@ def _contact_triangles(mesh_path: Path, tolerance_mm: float, units: str) -> np.n
     vertices, triangles = read_mesh(mesh_path)
     part = make_part(vertices, triangles, path=str(mesh_path), units=units)
     v, t = part.vertices_mm, part.triangles
+    _checks.within_reach(v, where=str(mesh_path), what=f"the gripper mesh (mesh_units = {units})")
     tip = v[:, 2].max()  # the extreme along the approach axis touches the part first
     near = (tip - v[t, 2] <= tolerance_mm).all(axis=1)
     tris = v[t[near]][:, :, :2]

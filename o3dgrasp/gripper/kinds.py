@@ -68,6 +68,10 @@ class Kind:
         checked (a registered kind keeps its values in ``{"kind_options": {...}}``)."""
         return {}
 
+    def check(self, gripper, data: dict) -> None:
+        """Refuse what the values *data* gave this kind cannot do with the gripper's pads
+        (nothing, by default)."""
+
     def force_n(self, gripper, area_mm2: np.ndarray) -> np.ndarray:
         """The force (N) of pads with *area_mm2* in full contact and working."""
         raise NotImplementedError
@@ -106,7 +110,7 @@ class Vacuum(Kind):
     def read(self, data: dict, *, path: str) -> dict:
         return {
             "seal": _checks.choice("seal", data.get("seal", "rim"), SEALS, where=path),
-            "rim_width_mm": _checks.positive(
+            "rim_width_mm": _checks.length(
                 "rim_width", data.get("rim_width", DEFAULT_RIM_WIDTH_MM), where=path
             ),
             "max_open_fraction": _checks.number(
@@ -129,6 +133,21 @@ class Vacuum(Kind):
                 where=path,
             ),
         }
+
+    def check(self, gripper, data: dict) -> None:
+        """A cup's given ``rim_width`` must be narrower than each pad's radius (half its
+        smaller side)."""
+        if gripper.seal != "rim" or "rim_width" not in data:
+            return
+        for i, pad in enumerate(gripper.pads, 1):
+            circle = pad.shape == "circle"
+            inner = pad.diameter_mm / 2 if circle else min(pad.width_mm, pad.height_mm) / 2
+            if gripper.rim_width_mm >= inner:
+                raise InvalidInputError(
+                    f"{gripper.path}: `rim_width` = {gripper.rim_width_mm:g} mm must be below "
+                    f"the radius of [[pads]] #{i} ({inner:g} mm, half its "
+                    f"{'diameter' if circle else 'smaller side'})"
+                )
 
     def force_n(self, gripper, area_mm2: np.ndarray) -> np.ndarray:
         area = np.asarray(area_mm2, dtype=np.float64)

@@ -78,6 +78,7 @@ def angle_plan(
     symmetry = gripper.symmetry_deg()
     angles = gripper.angles_deg(step, symmetry_deg=symmetry)
     px = pixel_size_mm
+    _check_plan_fits(gripper, len(angles), pixel_size_mm=px)
     pads = np.stack([gripper.pad_footprints(px, a) for a in angles])
     fewest = _fewest_pad_pixels(pads)
     if fewest.min() < MIN_PAD_PIXELS:
@@ -89,6 +90,43 @@ def angle_plan(
         )
     body = body_plan(gripper.body, angles, pixel_size_mm=px, floor_mm=gripper.compliance_mm)
     return AnglePlan(angles, symmetry, pads, _rims(pads, gripper.rim_width_mm / px), **body)
+
+
+#: Bytes per footprint cell of an angle plan: each pad's and its rim's raster, the erosion's
+#: two temporaries, the stacking copy.
+_PLAN_BYTES_PER_CELL = 5
+
+
+def _check_plan_fits(gripper: Gripper, angles: int, *, pixel_size_mm: float) -> None:
+    """Refuse a plan whose rasters would not fit in memory (a huge gripper at a fine pixel),
+    before any is made: one line with the estimate, the memory available and the pixel
+    size that fits."""
+    from .._memory import MEMORY_SHARE, available_memory_bytes, check_fits
+
+    need = _plan_bytes(gripper, angles, pixel_size_mm)
+    have = MEMORY_SHARE * available_memory_bytes()
+    fits = math.ceil(pixel_size_mm * math.sqrt(need / have) * 10) / 10
+    while need > have and _plan_bytes(gripper, angles, fits) > have:
+        fits = round(fits + 0.1, 1)  # the estimate is about 1 / pixel², a step or two off
+    check_fits(
+        need,
+        what=(
+            f"{gripper.path}: the footprints of {gripper.name} ({2 * gripper.radius_mm:g} mm "
+            f"across) at {angles} angle{'s' if angles != 1 else ''} and {pixel_size_mm:g} mm pixels"
+        ),
+        hint=f"use --pixel-size {fits:g} or more",
+    )
+
+
+def _plan_bytes(gripper: Gripper, angles: int, pixel_size_mm: float) -> int:
+    """The bytes the rasters of an angle plan take at *pixel_size_mm*."""
+    side = 2 * gripper.kernel_half_size(pixel_size_mm) + 1
+    cells = angles * gripper.pad_count * side * side
+    if gripper.body:  # every element's footprint at every angle, on the largest's grid
+        reach = max(e.radius_mm for e in gripper.body)
+        kb = 2 * (math.ceil(reach / pixel_size_mm) + 1) + 1
+        cells += angles * len(gripper.body) * kb * kb
+    return _PLAN_BYTES_PER_CELL * cells
 
 
 def _rims(pad_footprints: np.ndarray, width_px: float) -> np.ndarray:
