@@ -102,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from ..outputs import render_part
     from ..part import load_part
     from ..pipeline import generate_grasps
+    from ._progress import terminal_progress
 
     settings = settings_from_args(args)
     grippers = grippers_with_motion([load_gripper(g) for g in args.gripper], args)
@@ -113,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     to_stdout = args.out == STDOUT
     inputs = [args.part, *(f for g in grippers for f in g.files)]
     # One set of outputs: all checked before any work, written together at the end.
-    with Outputs(inputs=inputs) as outputs:
+    with terminal_progress(quiet=args.quiet), Outputs(inputs=inputs) as outputs:
         out = outputs.file(args.out, "--out") if args.out and not to_stdout else None
         rrd = outputs.file(args.rrd, "--rrd") if args.rrd else None
         if args.connect:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import _checks
+from .. import _checks, _progress
 from ..errors import InvalidInputError, SourceError
 from ..settings import UNITS_TO_MM
 from . import Geometry, LoadOptions
@@ -55,13 +55,13 @@ STEP_SUFFIXES = (".step", ".stp")
 DEFAULT_LINEAR_MM = 0.02
 #: Angular tolerance: the largest angle between neighbouring triangles on a curve, radians.
 DEFAULT_ANGULAR_RAD = 0.25
-#: How long the conversion may take before it counts as hung, in seconds.
+#: How long the conversion may take before it is stopped, in seconds.
 DEFAULT_TIMEOUT_S = 120.0
 
 _OPTIONS = {
     "linear": f"chordal tolerance of the tessellation in mm (default {DEFAULT_LINEAR_MM:g})",
     "angular": f"angular tolerance of the tessellation in radians (default {DEFAULT_ANGULAR_RAD:g})",
-    "timeout": f"seconds the conversion may take before it counts as hung "
+    "timeout": f"seconds the conversion may take before it is stopped "
     f"(default {DEFAULT_TIMEOUT_S:g})",
 }
 
@@ -289,6 +289,7 @@ def convert(data: bytes, *, path: Path, tessellation: Tessellation) -> bytes:
         repr(tessellation.linear_mm),
         repr(tessellation.angular_rad),
     ]
+    _progress.stage(f"{path} ({_size(len(data))}): converting the STEP file")
     try:
         done = subprocess.run(
             command, input=data, capture_output=True, timeout=tessellation.timeout_s, check=False
@@ -296,11 +297,12 @@ def convert(data: bytes, *, path: Path, tessellation: Tessellation) -> bytes:
     except subprocess.TimeoutExpired:
         raise SourceError(
             f"{path}: converting the STEP file took longer than {tessellation.timeout_s:g} s "
-            "and was stopped (Open CASCADE hangs on some files); allow more with "
+            "and was stopped (Open CASCADE never finishes some files); allow more with "
             "--source-option timeout=SECONDS"
         ) from None
     except OSError as exc:
         raise SourceError(f"{path}: cannot start the STEP conversion: {exc}") from None
+    _progress.stage(f"{path} ({_size(len(data))}): converted; computing the grasps")
     messages = _clean(done.stderr)
     if done.returncode < 0:
         try:
@@ -323,6 +325,10 @@ def convert(data: bytes, *, path: Path, tessellation: Tessellation) -> bytes:
             raise SourceError(f"{path}: the STEP file is corrupt (Open CASCADE: {messages})")
         raise InvalidInputError(f"{path}: the STEP file holds no solid or surface to tessellate")
     return done.stdout
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**20:.1f} MB" if n >= 2**20 else f"{max(1, round(n / 1024))} kB"
 
 
 def _natural(text: str) -> list:
