@@ -295,8 +295,11 @@ def ranked_grasps(
         period_deg=plan.symmetry_deg,
         pixel_size_mm=settings.pixel_size_mm,
     )
+    # A grasp whose pose tolerance is below the robot's pose error can lose its contact:
+    # it does not hold, whatever it would at its exact pose (NaN: not computed).
+    held_holds = np.where(tol_mm < settings.pose_error_mm, HOLDS_NOT, held.holds).astype(np.int8)
     # Known not to hold last; with the mass unknown, the others by score alone.
-    order = np.lexsort((cols, rows, view_of, -scores, held.holds == HOLDS_NOT))
+    order = np.lexsort((cols, rows, view_of, -scores, held_holds == HOLDS_NOT))
     if settings.min_tolerance_mm > 0:  # NaN (not computed) is never below it
         order = order[~(tol_mm[order] < settings.min_tolerance_mm)]
     order = order[: settings.max_grasps]
@@ -315,7 +318,7 @@ def ranked_grasps(
         if held.sealed is not None
         else [(None,) * n_pads] * len(k)
     )
-    holds = [None if h == HOLDS_UNKNOWN else bool(h) for h in held.holds[k].tolist()]
+    holds = [None if h == HOLDS_UNKNOWN else bool(h) for h in held_holds[k].tolist()]
     names = [m.view for m in maps]
     columns = zip(
         range(1, len(k) + 1),

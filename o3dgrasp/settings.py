@@ -116,6 +116,7 @@ _RANGES = {
     "accel_m_s2": (0.0, False, math.inf),
     "min_safety": (0.0, False, math.inf),
     "min_tolerance_mm": (0.0, False, math.inf),
+    "pose_error_mm": (0.0, False, 10_000.0),
 }
 _OPTIONAL = {"angle_step_deg", "mass_kg"}
 
@@ -168,6 +169,11 @@ class Settings:
     min_tolerance_mm : float
         Grasps whose pose tolerance (the TCP offset they survive, ``Grasp.tolerance_mm``)
         is below this are dropped; 0 keeps every grasp.
+    pose_error_mm : float
+        How far the robot may place the TCP off the grasp (its repeatability plus the
+        part's pose error): a grasp whose pose tolerance is below this does not hold
+        (``holds = False``), since such an error can lose its pads' contact; 0 judges the
+        grasp at its exact pose.
     """
 
     pixel_size_mm: float = 1.0
@@ -186,6 +192,7 @@ class Settings:
     accel_m_s2: float = 0.0
     min_safety: float = 2.0
     min_tolerance_mm: float = 0.0
+    pose_error_mm: float = 1.0
 
     def __post_init__(self) -> None:
         for name, (low, low_open, high) in _RANGES.items():
@@ -238,4 +245,5 @@ def describe(settings: Settings) -> dict:
         "accel_m_s2": settings.accel_m_s2,
         "min_safety": settings.min_safety,
         "min_tolerance_mm": settings.min_tolerance_mm,
+        "pose_error_mm": settings.pose_error_mm,
     }

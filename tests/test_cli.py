@@ -137,7 +137,7 @@ def test_bad_gripper_is_one_line_exit_2(tmp_path, capsys, toml, words):
         (["--mass", "0"], "`--mass` must be finite and > 0"),
         (["--accel", "nan"], "`--accel` must be finite and >= 0"),
         (["--min-safety", "-3"], "`--min-safety` must be finite and >= 0"),
-        (["--angle-step", "0"], "`--angle-step` must be finite and > 0 and <= 360"),
+        (["--angle-step", "0"], "`--angle-step` must be finite and >= 0.5 and <= 360"),
         (["--units", "m"], "read as m, so at 1 mm pixels its largest view would have"),
         (["--pixel-size", "500"], "at 500 mm pixels pad 1 of pad_small covers 1 pixels"),
         (["--pixel-size", "10"], "pad 1 of pad_small covers 3 pixels"),

@@ -54,6 +54,7 @@ _FIELDS = {
     "accel": "accel_m_s2",
     "min_safety": "min_safety",
     "min_tolerance": "min_tolerance_mm",
+    "pose_error": "pose_error_mm",
 }
 
 
@@ -269,6 +270,14 @@ def add_grasp_options(p: argparse.ArgumentParser) -> None:
         metavar="MM",
         help="drop grasps whose pose tolerance (the TCP offset in any direction that keeps "
         f"the pads' overlap and no collision) is below MM (default {d.min_tolerance_mm:g})",
+    )
+    p.add_argument(
+        "--pose-error",
+        type=float,
+        metavar="MM",
+        help="how far the robot may place the TCP off the grasp: a grasp holds only if its "
+        "pose tolerance is at least this (default "
+        f"{d.pose_error_mm:g}; 0: the grasp's own verdict)",
     )
 
 
