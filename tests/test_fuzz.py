@@ -36,6 +36,7 @@ _spec.loader.exec_module(fuzz)
 PURE = (
     "obj", "ply_mesh", "ply_mesh_ascii", "off", "glb", "gltf", "ply_cloud", "ply_cloud_ascii",
     "pcd_ascii", "pcd_binary", "pcd_compressed", "xyz", "xyzn", "pts", "npy", "gripper", "csv",
+    "poses", "grasps", "manifest_csv", "manifest_toml",
 )  # fmt: skip
 #: Read by Open3D.  Every point cloud also passes through Open3D after it is read (the
 #: scan pipeline), which the command-line cases cover.

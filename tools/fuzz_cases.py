@@ -19,6 +19,8 @@ _HOSTILE_NUMBERS = [
     b"-2", b"255", b"256", b"65536", b"2147483647", b"2147483648", b"4294967295",
     b"4294967296", b"-2147483649", b"18446744073709551616", b"99999999999999999999999",
     b"0x10", b"1,5", b"1.2.3", b"", b"+", b"-", b"e", b"1e", b"a", b"1_000", b"\xff",
+    # magnitudes a gripper or pose value must refuse: past 10 m, far past, too fine
+    b"10001", b"1e12", b"-1e12", b"1e300", b"1e-9", b"0.0001",
 ]
 _HOSTILE_WORDS = [0, 1, 0xFF, 0x7FFFFFFF, 0x80000000, 0xFFFFFFFF, 0x7FC00000, 0x7F800000,
                   0x3F800000, 0x00800000, 0x0000FFFF, 0x10000000]

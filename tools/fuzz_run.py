@@ -74,6 +74,15 @@ def cli_command(case: Case) -> list[str]:
     """The ``o3dgrasp`` command line a case runs (its format decides the command)."""
     kind = FORMATS[case.format].kind
     common = ["--pixel-size", "2", "--mass", "1"]
+    if kind == "poses":
+        return ["pick", "--scene", str(SAMPLES / "bin/scan.npy"), "--poses", str(case.path),
+                "--bin", "0,0,0,450,330,150", "--out", str(case.path.with_suffix(".picks"))]
+    if kind == "grasps":
+        return ["export", str(case.path), "-f", "moveit-grasps",
+                "-o", str(case.path.with_suffix(".yaml"))]
+    if kind == "manifest":
+        return ["batch", str(case.path), "-g", str(PAD), "--workers", "1", "--pixel-size", "4",
+                "--out-dir", str(case.path.with_suffix(".out"))]
     if kind == "gripper":
         return ["grasp", str(PLATE), "-g", str(case.path), *common]
     if kind == "csv":
@@ -126,6 +135,18 @@ def read_file(kind: str, path: str | Path, *, pipeline: bool = True) -> None:
         from o3dgrasp.gripper import load_gripper
 
         load_gripper(path)
+    elif kind == "poses":
+        from o3dgrasp.document import read_poses
+
+        read_poses(path)
+    elif kind == "grasps":
+        from o3dgrasp.document import read_grasps_document
+
+        read_grasps_document(path)
+    elif kind == "manifest":
+        from o3dgrasp.batch.catalogue import read_catalogue
+
+        read_catalogue(path)
     elif kind == "csv":
         from o3dgrasp.lab import read_measurements
 

@@ -227,13 +227,52 @@ def _sample(path: Path) -> Callable[[], bytes]:
     return lambda: path.read_bytes()
 
 
+def poses() -> bytes:
+    """samples/bin/POSES.json with its grasps JSONs by absolute path (a case lives elsewhere)."""
+    doc = json.loads((SAMPLES / "bin/POSES.json").read_text())
+    for inst in doc["instances"]:
+        inst["grasps"] = str(SAMPLES / "bin" / inst["grasps"])
+    lines = ",\n".join("  " + json.dumps(i) for i in doc["instances"])
+    return ('{"units": "mm",\n "instances": [\n' + lines + "\n ]}\n").encode()
+
+
+def grasps_doc() -> bytes:
+    """A grasps JSON of the sample bin, its part and gripper files by absolute path, cut to
+    its best 12 grasps per gripper (mutations then reach every kind of line)."""
+    doc = json.loads((SAMPLES / "bin/hex_plate.json").read_text())
+    doc["part"]["path"] = str((SAMPLES / "bin" / doc["part"]["path"]).resolve())
+    for entry in doc["grippers"]:
+        entry["path"] = str((SAMPLES / "bin" / entry["path"]).resolve())
+        entry["grasps"] = entry["grasps"][:12]
+    return (json.dumps(doc, indent=1) + "\n").encode()
+
+
+_MANIFEST_PARTS = ("hex_plate.stl", "narrow_strip.stl")
+
+
+def manifest_csv() -> bytes:
+    rows = ["name,path,units,mass"] + [
+        f"{Path(p).stem},{SAMPLES / 'parts' / p},mm,0.5" for p in _MANIFEST_PARTS
+    ]
+    return ("\n".join(rows) + "\n").encode()
+
+
+def manifest_toml() -> bytes:
+    tables = [
+        f'[[part]]\nname = "{Path(p).stem}"\npath = "{SAMPLES / "parts" / p}"\nunits = "mm"\n'
+        f"mass = 0.5\n"
+        for p in _MANIFEST_PARTS
+    ]
+    return "\n".join(tables).encode()
+
+
 @dataclass(frozen=True, slots=True)
 class Format:
     """One kind of input: its suffix, what reads it, and its valid seed files."""
 
     name: str
     suffix: str
-    kind: str  # "part", "gripper" or "csv"
+    kind: str  # "part", "gripper", "csv", "poses", "grasps" or "manifest"
     seeds: tuple[Callable[[], bytes], ...]
     text: bool
 
@@ -263,5 +302,9 @@ FORMATS: dict[str, Format] = {
                tuple(_sample(p) for p in sorted((SAMPLES / "grippers").glob("*.toml"))), True),
         Format("csv", ".csv", "csv", (_sample(SAMPLES / "measurements/hex_plate_pad_small.csv"),),
                True),
+        Format("poses", ".json", "poses", (poses,), True),
+        Format("grasps", ".json", "grasps", (grasps_doc,), True),
+        Format("manifest_csv", ".csv", "manifest", (manifest_csv,), True),
+        Format("manifest_toml", ".toml", "manifest", (manifest_toml,), True),
     ]
 }
