@@ -157,8 +157,8 @@ def test_holding_force_on_a_plain_plate_matches_a_hand_calculation():
 def test_grasps_that_do_not_hold_are_flagged_and_ranked_last(holed_plate):
     pad = Gripper("pad", "vacuum", 3.0, (Pad("circle", 0, 0, diameter_mm=20.0),))
     grasps = generate_grasps(
-        holed_plate, pad, Settings(mass_kg=0.9, min_safety=2.1)
-    ).selected.grasps
+        holed_plate, pad, Settings(mass_kg=0.9, min_safety=2.1, pose_error_mm=0.0)
+    ).selected.grasps  # at the exact pose: the pose error is tests/test_pose_error.py's
     holds = [g.holds for g in grasps]
     assert any(holds) and not all(holds)
     assert holds == sorted(holds, reverse=True)
@@ -181,8 +181,13 @@ def test_open_mesh_without_a_mass_still_grasps_and_judges_no_safety(caplog):
     assert result.part_mass_kg is None and result.part_weight_n is None
     grasps = result.selected.grasps
     assert grasps and all(g.safety_factor is None and g.peel_safety is None for g in grasps)
-    # A cup that seals cannot be judged; one that does not seal never holds.
-    assert all(g.holds is (None if any(g.sealed) else False) for g in grasps)
+    # A cup that seals cannot be judged, unless a pose error of 1 mm (the default) can lose
+    # its contact; one that does not seal never holds.
+    assert all(
+        g.holds is (None if any(g.sealed) and not g.tolerance_mm < 1.0 else False)
+        for g in grasps
+    )
+    assert any(g.holds is None for g in grasps)
     assert all(g.holding_force_n > 0 for g in grasps if g.holds is None)
     # Ranked by score alone, those known not to hold last.
     unknown = [g.score for g in grasps if g.holds is None]

@@ -44,10 +44,22 @@ def demo(tmp_path_factory):
     parts = bins.demo_layout(seed=0)
     scan = bins.scan_bin(parts, points_per_mm2=0.5)
     written = bins.write_scene(
-        folder, parts, scan, settings=Settings(pixel_size_mm=2.0), grippers=("pad_small", "cups_4")
+        folder, parts, scan, settings=Settings(pixel_size_mm=2.0), grippers=_bare(folder)
     )
     scene = load_scene(written["scan"], written["poses"], bin=BOX)
     return parts, scene, check_picks(scene), folder
+
+
+def _bare(folder: Path) -> tuple[str, ...]:
+    """pad_small and cups_4 without their [[body]]: the reference below sweeps the outline
+    cylinder, the volume of a gripper without a body (tests/test_walls.py has bodies)."""
+    files = []
+    for name in ("pad_small", "cups_4"):
+        text = (ROOT / f"samples/grippers/{name}.toml").read_text()
+        path = folder / f"{name}.toml"
+        path.write_text(text.split("\n[[body]]")[0].rsplit("\n# What stands above", 1)[0] + "\n")
+        files.append(str(path))
+    return tuple(files)
 
 
 def _by_id(result, ident: str):
@@ -400,7 +412,7 @@ def test_the_swept_volume():
     assert gaps.max() <= 2.5 + 1e-9
     from o3dgrasp.gripper import load_gripper
 
-    cups = load_gripper(ROOT / "samples/grippers/cups_4.toml")
+    cups = replace(load_gripper(ROOT / "samples/grippers/cups_4.toml"), body=())  # bare cups
     s = pad_samples(cups)
     assert set(s.pad.tolist()) == {0, 1, 2, 3} and 15 <= np.bincount(s.pad).min() <= 40
     for pad, centre in zip(cups.pads, range(4), strict=True):

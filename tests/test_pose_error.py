@@ -25,9 +25,9 @@ def _holds(result):
 
 def test_a_grasp_holds_only_within_its_tolerance_of_the_pose_error():
     part = make_part(*shapes.plate_with_holes(), path="plate")
-    grippers = [load_gripper(GRIPPERS / "pad_small.toml")]
+    grippers = [load_gripper(GRIPPERS / "pad_large.toml")]
     exact = generate_grasps(part, grippers, Settings(pixel_size_mm=2.0, pose_error_mm=0.0))
-    for error in (1.0, 4.0):
+    for error in (3.0, 6.0):  # tolerances come in steps of the 2 mm pixel
         off = generate_grasps(part, grippers, Settings(pixel_size_mm=2.0, pose_error_mm=error))
         before, after = _holds(exact), _holds(off)
         assert before.keys() == after.keys()

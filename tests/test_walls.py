@@ -1,6 +1,7 @@
 """The bin's walls are solid below the rim: grasps that come nearer them than the
-clearance collide; a pose outside the bin frees nothing.  Checked on the sample bin
-against a brute-force reference: every pad outline point, all along the approach."""
+clearance collide; a pose outside the bin frees nothing.  Checked on the sample bin (its
+grippers have [[body]] elements) against a brute-force reference: every point of every pad
+and body outline, at 21 heights along the approach."""
 
 from __future__ import annotations
 
@@ -27,24 +28,44 @@ def scene():
     return load_scene(SCAN, POSES, bin="0,0,0,450,330,150")
 
 
-def _outline(gripper, *, step_mm: float = 0.5) -> np.ndarray:
-    """Dense points on every pad's outline (gripper frame): the reference's own sampling."""
-    out = []
-    for pad in gripper.pads:
-        if pad.shape == "circle":
-            r = pad.diameter_mm / 2
-            a = np.linspace(0, 2 * math.pi, max(64, math.ceil(2 * math.pi * r / step_mm)))
-            out.append(np.stack([pad.x_mm + r * np.cos(a), pad.y_mm + r * np.sin(a)], axis=1))
-        else:
-            w, h = pad.width_mm / 2, pad.height_mm / 2
-            t = np.linspace(-1, 1, max(8, math.ceil(2 * max(w, h) / step_mm)))
-            u = np.concatenate(
-                [np.stack([t * w, np.full_like(t, s * h)], 1) for s in (-1, 1)]
-                + [np.stack([np.full_like(t, s * w), t * h], 1) for s in (-1, 1)]
-            )
-            c, s_ = math.cos(math.radians(pad.angle_deg)), math.sin(math.radians(pad.angle_deg))
-            out.append(u @ np.array([[c, s_], [-s_, c]]) + (pad.x_mm, pad.y_mm))
-    return np.concatenate(out)
+def _ring(x, y, diameter, step_mm):
+    r = diameter / 2
+    a = np.linspace(0, 2 * math.pi, max(64, math.ceil(2 * math.pi * r / step_mm)))
+    return np.stack([x + r * np.cos(a), y + r * np.sin(a)], axis=1)
+
+
+def _rectangle(x, y, width, height, angle_deg, step_mm):
+    w, h = width / 2, height / 2
+    t = np.linspace(-1, 1, max(8, math.ceil(2 * max(w, h) / step_mm)))
+    u = np.concatenate(
+        [np.stack([t * w, np.full_like(t, s * h)], 1) for s in (-1, 1)]
+        + [np.stack([np.full_like(t, s * w), t * h], 1) for s in (-1, 1)]
+    )
+    c, s_ = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
+    return u @ np.array([[c, s_], [-s_, c]]) + (x, y)
+
+
+def _outlines(gripper, *, approach_mm: float, step_mm: float = 0.5):
+    """(points (n, 2), lowest and highest away distance) of what the walls must not meet,
+    sampled densely: every pad's outline from the grasp to the pre-grasp, every body
+    element's from its z_min to its z_max plus the approach (the reference's own sampling)."""
+    pads = np.concatenate(
+        [
+            _ring(p.x_mm, p.y_mm, p.diameter_mm, step_mm)
+            if p.shape == "circle"
+            else _rectangle(p.x_mm, p.y_mm, p.width_mm, p.height_mm, p.angle_deg, step_mm)
+            for p in gripper.pads
+        ]
+    )
+    out = [(pads, 0.0, approach_mm)]
+    for e in gripper.body:
+        xy = (
+            _ring(e.x_mm, e.y_mm, e.diameter_mm, step_mm)
+            if e.shape == "cylinder"
+            else _rectangle(e.x_mm, e.y_mm, e.width_mm, e.height_mm, e.angle_deg, step_mm)
+        )
+        out.append((xy, e.z_min_mm, e.z_max_mm + approach_mm))
+    return out
 
 
 def _reference(scene, settings: PickSettings, *, steps: int = 21):
@@ -55,14 +76,14 @@ def _reference(scene, settings: PickSettings, *, steps: int = 21):
     margin = np.full(len(g.instance), np.inf)
     for k, gripper in enumerate(g.grippers):
         idx = np.flatnonzero(g.gripper == k)
-        xy = _outline(gripper)
         d = approach_distance_mm(gripper, settings)
-        for away in np.linspace(0.0, d, steps):
-            local = np.column_stack([xy, np.full(len(xy), -away), np.ones(len(xy))])
-            world = np.einsum("gij,pj->gpi", g.world_from_tcp[idx], local)[..., :3]
-            inside = np.minimum(world[..., :2] - (lo[:2] + c), (hi[:2] - c) - world[..., :2])
-            worst = np.where(world[..., 2] <= hi[2], inside.min(axis=2), np.inf).min(axis=1)
-            margin[idx] = np.minimum(margin[idx], worst)
+        for xy, near, far in _outlines(gripper, approach_mm=d):
+            for away in np.linspace(near, far, steps):
+                local = np.column_stack([xy, np.full(len(xy), -away), np.ones(len(xy))])
+                world = np.einsum("gij,pj->gpi", g.world_from_tcp[idx], local)[..., :3]
+                inside = np.minimum(world[..., :2] - (lo[:2] + c), (hi[:2] - c) - world[..., :2])
+                worst = np.where(world[..., 2] <= hi[2], inside.min(axis=2), np.inf).min(axis=1)
+                margin[idx] = np.minimum(margin[idx], worst)
     return margin < 0, margin
 
 

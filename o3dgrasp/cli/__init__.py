@@ -112,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_OneLine())
     root = logging.getLogger("o3dgrasp")
+    level = root.level  # restored at the end: a caller's own logging is left as it was
     root.addHandler(handler)
     root.setLevel(
         logging.ERROR if args.quiet else logging.INFO if args.verbose else logging.WARNING
@@ -130,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         return 141
     finally:
         root.removeHandler(handler)
+        root.setLevel(level)
 
 
 if __name__ == "__main__":  # pragma: no cover

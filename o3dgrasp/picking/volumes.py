@@ -181,32 +181,68 @@ def swept_columns(gripper: Gripper, *, approach_mm: float) -> SweptColumns:
 CIRCLE_OUTLINE_POINTS = 64
 
 
+def outline_points(
+    shape: str, *, x_mm=0.0, y_mm=0.0, diameter_mm=0.0, width_mm=0.0, height_mm=0.0, angle_deg=0.0
+) -> np.ndarray:
+    """Points ``(n, 2)`` whose convex hull is a circle's (its circumference) or a turned
+    rectangle's (its corners): what meets a flat wall first."""
+    if shape in ("circle", "cylinder"):
+        angle = np.arange(CIRCLE_OUTLINE_POINTS) * (2 * math.pi / CIRCLE_OUTLINE_POINTS)
+        ring = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        return ring * (diameter_mm / 2) + (x_mm, y_mm)
+    c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
+    u = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * (width_mm / 2, height_mm / 2)
+    return u @ np.array([[c, s], [-s, c]]) + (x_mm, y_mm)
+
+
 def pad_outline_points(gripper: Gripper) -> np.ndarray:
     """Points ``(n, 2)`` on the outline of every pad (gripper frame, mm): a circle's
-    circumference, a rectangle's corners, a mesh gripper's contact-face corners.  Their
-    convex hull is the pads' (what meets a flat wall first)."""
+    circumference, a rectangle's corners, a mesh gripper's contact-face corners."""
     if gripper.contact_triangles_mm is not None:
         return np.asarray(gripper.contact_triangles_mm, np.float64).reshape(-1, 2)
-    out = []
-    angle = np.arange(CIRCLE_OUTLINE_POINTS) * (2 * math.pi / CIRCLE_OUTLINE_POINTS)
-    ring = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    for pad in gripper.pads:
-        if pad.shape == "circle":
-            out.append(ring * (pad.diameter_mm / 2) + (pad.x_mm, pad.y_mm))
-        else:
-            c, s = math.cos(math.radians(pad.angle_deg)), math.sin(math.radians(pad.angle_deg))
-            u = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * (pad.width_mm / 2, pad.height_mm / 2)
-            out.append(u @ np.array([[c, s], [-s, c]]) + (pad.x_mm, pad.y_mm))
-    return np.concatenate(out)
+    return np.concatenate(
+        [
+            outline_points(
+                p.shape,
+                x_mm=p.x_mm,
+                y_mm=p.y_mm,
+                diameter_mm=p.diameter_mm,
+                width_mm=p.width_mm,
+                height_mm=p.height_mm,
+                angle_deg=p.angle_deg,
+            )
+            for p in gripper.pads
+        ]
+    )
+
+
+def body_outline_points(element) -> np.ndarray:
+    """Points ``(n, 2)`` on a ``[[body]]`` element's outline: a cylinder's circumference, a
+    box's corners, a mesh band's occupied cells' corners."""
+    if element.shape == "mesh":
+        i, j = np.nonzero(element.grid)
+        x0, y0 = element.grid_origin_mm
+        step = element.grid_step_mm
+        corners = [(x0 + (j + dj) * step, y0 + (i + di) * step) for di in (0, 1) for dj in (0, 1)]
+        return np.concatenate([np.stack(c, axis=1) for c in corners])
+    return outline_points(
+        element.shape,
+        x_mm=element.x_mm,
+        y_mm=element.y_mm,
+        diameter_mm=element.diameter_mm,
+        width_mm=element.width_mm,
+        height_mm=element.height_mm,
+        angle_deg=element.angle_deg,
+    )
 
 
 def wall_columns(gripper: Gripper, *, approach_mm: float) -> SweptColumns:
-    """What must keep clear of a bin's walls, as columns: the pads' outline from the grasp
-    to the pre-grasp ``[0, approach]``, and each body element's ``[z_min, z_max +
-    approach]`` (as :func:`swept_columns` samples them)."""
+    """What must keep clear of a bin's walls, as columns of outline points: the pads' from
+    the grasp to the pre-grasp ``[0, approach]``, each body element's ``[z_min, z_max +
+    approach]``."""
     volumes = [(pad_outline_points(gripper), 0.0, approach_mm)]
-    for xy, z0, z1 in _body_samples(gripper) or ():
-        volumes.append((xy, z0, z1 + approach_mm))
+    for e in getattr(gripper, "body", ()):
+        volumes.append((body_outline_points(e), e.z_min_mm, e.z_max_mm + approach_mm))
     return _columns(volumes)
 
 

@@ -282,7 +282,8 @@ def scan_bin(
 
 def make_grasps(name: str, folder: Path, *, settings=None, grippers=("pad_small",)) -> bytes:
     """The grasps JSON of a sample part, as ``o3dgrasp grasp`` writes it, with the part's and
-    grippers' paths relative to *folder* (where the JSON goes)."""
+    grippers' paths relative to *folder* (where the JSON goes).  *grippers* are sample
+    grippers' names or gripper files."""
     from ..document import document_bytes
     from ..gripper import load_gripper
     from ..part import load_part
@@ -291,7 +292,7 @@ def make_grasps(name: str, folder: Path, *, settings=None, grippers=("pad_small"
 
     settings = settings or Settings(pixel_size_mm=2.0)
     part_file = PARTS / f"{name}.stl"
-    files = [GRIPPERS / f"{g}.toml" for g in grippers]
+    files = [Path(g) if str(g).endswith(".toml") else GRIPPERS / f"{g}.toml" for g in grippers]
     result = generate_grasps(load_part(part_file), [load_gripper(f) for f in files], settings)
 
     def rel(p: Path) -> str:
