@@ -184,7 +184,7 @@ def read_catalogue(
     rows = _csv_rows(raw, where=text) if suffix == "csv" else _toml_rows(raw, where=text)
     if not rows:
         raise InvalidInputError(f"{text}: the manifest lists no parts")
-    return Catalogue(text, suffix, tuple(_manifest_entries(p, rows)))
+    return Catalogue(text, suffix, tuple(_manifest_entries(p, rows, where=text)))
 
 
 # ---------------------------------------------------------------- folders
@@ -235,7 +235,7 @@ def _csv_rows(raw: bytes, *, where: str) -> list[tuple[str, dict]]:
         if len(values) > len(header):
             raise InvalidInputError(f"{where}: line {n}: more fields than columns")
         row = {h: v.strip() for h, v in zip(header, values, strict=False) if v.strip()}
-        out.append((f"{where}: line {n}", row))
+        out.append((f"line {n}", row))
     return out
 
 
@@ -252,15 +252,20 @@ def _toml_rows(raw: bytes, *, where: str) -> list[tuple[str, dict]]:
         raise InvalidInputError(f"{where}: `part` must be an array of tables ([[part]])")
     out = []
     for k, table in enumerate(parts, start=1):
-        here = f"{where}: part {k}"
-        _checks.known_keys(table, MANIFEST_COLUMNS, where=here, what="a [[part]] table")
-        out.append((here, table))
+        _checks.known_keys(
+            table, MANIFEST_COLUMNS, where=f"{where}: part {k}", what="a [[part]] table"
+        )
+        out.append((f"part {k}", table))
     return out
 
 
-def _manifest_entries(manifest: Path, rows: list[tuple[str, dict]]) -> list[PartEntry]:
+def _manifest_entries(
+    manifest: Path, rows: list[tuple[str, dict]], *, where: str
+) -> list[PartEntry]:
+    """The entries of a manifest's rows (*rows*: ("line N" / "part N", values))."""
     base = manifest.parent
-    fields = [_fields(row, where=here, base=base) for here, row in rows]
+    fields = [_fields(row, where=f"{where}: {here}", base=base) for here, row in rows]
+    explicit = ["name" in f for f in fields]
     # A file listed twice (another body, other options) is named once, then suffixed.
     unique = list(dict.fromkeys(_relative(f["path"], base) for f in fields))
     named = dict(zip(unique, _names(unique), strict=True))
@@ -269,21 +274,25 @@ def _manifest_entries(manifest: Path, rows: list[tuple[str, dict]]) -> list[Part
     given = [f["name"] for f in fields]
     taken: dict[str, int] = defaultdict(int)
     for i, name in enumerate(given):
+        if explicit[i]:
+            continue
         taken[name.casefold()] += 1
         if taken[name.casefold()] > 1:  # the same file listed twice (other body or options)
             given[i] = f"{name}-{taken[name.casefold()]}"
-    if len({n.casefold() for n in given}) != len(given):
-        raise InvalidInputError(f"{manifest}: two parts share the name {_first_twice(given)!r}")
+    first: dict[str, int] = {}
+    for i, name in enumerate(given):
+        j = first.setdefault(name.casefold(), i)
+        if j != i:
+            raise InvalidInputError(
+                f"{where}: two parts share the name {name!r}: {_row(rows, fields, j)} "
+                f"and {_row(rows, fields, i)}; give one another `name`"
+            )
     return [PartEntry(**{**f, "name": n}) for f, n in zip(fields, given, strict=True)]
 
 
-def _first_twice(names: list[str]) -> str:
-    seen: set[str] = set()
-    for n in names:
-        if n.casefold() in seen:
-            return n
-        seen.add(n.casefold())
-    return ""
+def _row(rows: list[tuple[str, dict]], fields: list[dict], i: int) -> str:
+    """A manifest row as an error names it: ``line 3 (parts/a.stl)``."""
+    return f"{rows[i][0]} ({rows[i][1].get('path', fields[i]['path'])})"
 
 
 def _relative(path: str, base: Path) -> str:
@@ -300,8 +309,12 @@ def _resolve(text: str, base: Path) -> str:
 def _fields(row: Mapping, *, where: str, base: Path) -> dict:
     """A manifest row's values, checked, as :class:`PartEntry` keywords."""
     path = row.get("path")
-    if not isinstance(path, str) or not path.strip():
+    if path is None or (isinstance(path, str) and not path.strip()):
         raise InvalidInputError(f"{where}: `path` is missing")
+    if not isinstance(path, str):
+        raise InvalidInputError(
+            f"{where}: `path` must be a string (one part file), got {path!r}"
+        )
     out: dict = {"path": _resolve(path.strip(), base)}
     if "name" in row:
         name = _text("name", row["name"], where=where)
