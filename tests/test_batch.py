@@ -293,8 +293,11 @@ def test_resume_skips_current_parts_and_recomputes_what_changed(tmp_path, shared
     first = _part_files(out)
     assert {r["status"] for r in _rows(out).values()} == {"ok"}
 
+    before = (out / "catalogue.json").read_bytes()
+    assert main([*argv[:-2], "--scheduler", "tcp://127.0.0.1:9"]) == 2  # asked first: refused
+    assert (out / "catalogue.json").read_bytes() == before
     t0 = time.perf_counter()
-    assert main([*argv[:-2], "--scheduler", "tcp://127.0.0.1:9"]) == 0  # never connects
+    assert main(argv[:-2]) == 0  # every part current: no local cluster is started
     assert time.perf_counter() - t0 < 10
     assert {r["status"] for r in _rows(out).values()} == {"skipped"}
     assert _part_files(out) == first

@@ -238,9 +238,12 @@ def _batch_log(h, result) -> str:
 
 
 def _normalise_batch(h, folder: Path, columns: tuple[str, ...]) -> None:
-    """A batch folder as stored: ``version`` out of the part JSONs, the *columns* normalised."""
+    """A batch folder as stored: ``version`` out of the part JSONs, the *columns* normalised.
+
+    ``catalogue.json`` records each output's size and SHA-256: a part JSON's hold its
+    ``version`` (and a manifest's absolute paths), so they are normalised there too."""
     def catalogue(text: str) -> str:
-        for column in columns:
+        for column in (*columns, "size", "sha256"):
             text = h.vary(rf'("{column}": )("[^"]*"|[-+0-9.eE]+)', rf"\1<{column}>", text)
         return h.norm(text)
 

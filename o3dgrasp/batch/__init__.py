@@ -6,7 +6,10 @@ One module per job:
   (CSV or TOML) parts with their own options, and names their outputs;
 - :mod:`.work`: :func:`grasp_part`, the work of one part file on a worker;
 - :mod:`.engine`: :class:`Engine` runs calls on a local cluster or an existing one
-  (:class:`ClusterOptions`), retrying those whose worker died;
+  (:class:`ClusterOptions`), retrying those whose worker died, and raises
+  :class:`SchedulerLost` when the scheduler goes away mid-run;
+- :mod:`.probe`: :func:`scheduler_address` asks ``--scheduler`` whether a Dask scheduler
+  is there, in bounded time, before any work;
 - :mod:`.run`: :func:`run_catalogue` yields each part's :class:`PartOutcome` as it
   completes, skipping parts whose output is current (:func:`skip_current`);
 - :mod:`.summary`, :mod:`.index`, :mod:`.write`: the summary rows (CSV, JSON), the
@@ -35,7 +38,8 @@ from .._lazy import lazy_names
 
 if TYPE_CHECKING:
     from .catalogue import Catalogue, PartEntry, read_catalogue
-    from .engine import ClusterOptions, Engine
+    from .engine import ClusterOptions, Engine, SchedulerLost
+    from .probe import scheduler_address
     from .run import PartOutcome, part_digest, run_catalogue, skip_current
     from .summary import SummaryRow, read_summary
     from .work import BodyResult, PartTask, grasp_part
@@ -50,12 +54,14 @@ __all__ = [
     "PartEntry",
     "PartOutcome",
     "PartTask",
+    "SchedulerLost",
     "SummaryRow",
     "grasp_part",
     "part_digest",
     "read_catalogue",
     "read_summary",
     "run_catalogue",
+    "scheduler_address",
     "skip_current",
 ]
 
@@ -65,6 +71,8 @@ _WHERE = {
     "read_catalogue": "catalogue",
     "ClusterOptions": "engine",
     "Engine": "engine",
+    "SchedulerLost": "engine",
+    "scheduler_address": "probe",
     "PartOutcome": "run",
     "part_digest": "run",
     "run_catalogue": "run",

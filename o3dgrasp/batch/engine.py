@@ -5,7 +5,13 @@ The engine knows nothing of parts: it runs :class:`Call` items as Dask tasks, a 
 number at a time (so a catalogue of thousands of files is never all in memory at once),
 and yields each as it completes, with its value or a one-line error.  A worker that dies
 while running a call (a crash, the memory limit) has the call retried on another worker,
-up to ``ClusterOptions.retries`` times, before the call fails.
+up to ``ClusterOptions.retries`` times, before the call fails.  A scheduler that goes away
+mid-run ends the run at once with :class:`SchedulerLost` (Dask's client would cancel every
+call and try to reconnect, logging as it gives up), and Dask's own log lines are silenced
+while the engine runs: what goes wrong is reported as a call's error or that exception.
+
+A local cluster starts no more workers than it can use (:func:`local_workers`): the calls
+to run, the cores, and the memory a worker needs (:data:`WORKER_MEMORY`).
 
 distributed is imported when the engine starts, so that a run with nothing to compute
 (every output current) never imports it.
@@ -16,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -24,7 +31,18 @@ from typing import Any, Self
 from .. import _checks
 from ..errors import InvalidInputError, SourceError
 
-__all__ = ["Call", "ClusterOptions", "Completed", "Done", "Engine"]
+__all__ = [
+    "WORKER_MEMORY",
+    "WORKER_MEMORY_MIN",
+    "Call",
+    "ClusterOptions",
+    "Completed",
+    "Done",
+    "Engine",
+    "SchedulerLost",
+    "cores",
+    "local_workers",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -45,6 +63,72 @@ _LOCAL_WORKER_ENVIRON = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESH
 #: dashboard a batch does not show; with every core busy it cost the parts 10-15 % (two
 #: workers, 48 parts at 2 mm, three runs each way: 6.4-7.1 s against 7.4-8.0 s).
 _LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+#: What a local worker is reckoned to need, to bound how many start: about 350 MiB of
+#: imports (Open3D, the pipeline, matplotlib, Dask) and a part's arrays (a sample part at
+#: 0.5 mm pixels: 400 MiB in all), with room for larger parts.
+WORKER_MEMORY = 1 << 30
+
+#: Below this ``memory_limit`` a worker cannot even hold its imports and one small part
+#: (it would be restarted over and over): refused up front.
+WORKER_MEMORY_MIN = 512 << 20
+
+#: How often a wait for a result looks whether the scheduler is still there (s).
+_POLL_S = 0.1
+
+
+class SchedulerLost(SourceError):
+    """The scheduler went away while calls were running (they are lost with it)."""
+
+
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity, else ``os.cpu_count()``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _gib(n: float) -> str:
+    return f"{n / (1 << 30):.3g} GiB"
+
+
+def local_workers(options: ClusterOptions, calls: int) -> tuple[int, str]:
+    """How many workers a local cluster starts for *calls* calls, and why, when fewer than
+    ``options.workers`` asked for ("" otherwise).
+
+    No more than the calls to run, the cores, and the workers the machine's memory holds
+    (each ``memory_limit``, or :data:`WORKER_MEMORY` when it is ``auto``); at least one.
+    """
+    from distributed.system import MEMORY_LIMIT  # the machine's or the cgroup's memory
+
+    n_cores = cores()
+    per = WORKER_MEMORY if options.memory_limit == "auto" else _bytes(options.memory_limit)
+    by_memory = max(1, int(MEMORY_LIMIT // per))
+    wanted = options.workers or n_cores
+    n = max(1, min(wanted, calls, n_cores, by_memory))
+    if options.workers is None or n >= options.workers:
+        return n, ""
+    reasons = []
+    if calls < options.workers:
+        reasons.append(f"{calls} part{'s' if calls != 1 else ''} to compute")
+    if n_cores < options.workers:
+        reasons.append(f"{n_cores} core{'s' if n_cores != 1 else ''}")
+    if by_memory < options.workers:
+        reasons.append(
+            f"{_gib(MEMORY_LIMIT)} of memory, for {by_memory} worker"
+            f"{'s' if by_memory != 1 else ''} of {_gib(per)}"
+        )
+    return n, (
+        f"--workers {options.workers}: starting {n} worker{'s' if n != 1 else ''} "
+        f"({', '.join(reasons)})"
+    )
+
+
+def _bytes(size: str | float) -> float:
+    from dask.utils import parse_bytes
+
+    return float(parse_bytes(size))
 
 
 def local_worker_environ() -> dict[str, str]:
@@ -72,7 +156,7 @@ class ClusterOptions:
     memory_limit : str or float
         Memory limit of each local worker, in bytes or as Dask writes it (``"2GiB"``);
         ``"auto"``: the machine's memory shared out evenly.  A worker is restarted at
-        95 % of it, and its part retried.
+        95 % of it, and its part retried.  Less than :data:`WORKER_MEMORY_MIN` is refused.
     scheduler : str or None
         An existing cluster: its scheduler's address (``tcp://host:8786``) or a
         scheduler file (``dask scheduler --scheduler-file FILE``).  None: start a cluster
@@ -100,19 +184,23 @@ class ClusterOptions:
         object.__setattr__(self, "retries", _checks.integer("retries", self.retries, low=0))
         _checks.positive("timeout_s", self.timeout_s)
         if self.memory_limit != "auto":
-            from dask.utils import parse_bytes
-
             try:
-                parse_bytes(self.memory_limit)
+                size = _bytes(self.memory_limit)
             except (ValueError, TypeError):
                 raise InvalidInputError(
                     f"`memory_limit` must be a size such as 2GiB or 2e9 bytes, got "
                     f"{self.memory_limit!r}"
                 ) from None
+            if size < WORKER_MEMORY_MIN:
+                raise InvalidInputError(
+                    f"`memory_limit` {self.memory_limit} is less than a worker needs (at "
+                    f"least {WORKER_MEMORY_MIN >> 20} MiB: its imports alone take about "
+                    "350 MiB, before any part)"
+                )
 
     @property
     def local_workers(self) -> int:
-        return self.workers or os.cpu_count() or 1
+        return self.workers or cores()
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,6 +245,8 @@ class Engine:
         self.options = options or ClusterOptions()
         self._client = None
         self._cluster = None
+        self._quiet = contextlib.ExitStack()
+        self.lost = False
 
     def __enter__(self) -> Self:
         return self
@@ -183,6 +273,11 @@ class Engine:
             raise InvalidInputError(
                 "o3dgrasp batch needs Dask distributed: pip install 'dask[distributed]'"
             ) from None
+        from distributed.utils import silence_logging_cmgr
+
+        # Dask logs on stderr what the engine reports itself (a lost scheduler, a dead
+        # worker); its loggers are quiet until the engine closes.
+        self._quiet.enter_context(silence_logging_cmgr(logging.CRITICAL))
         o = self.options
         if o.scheduler:
             where = (
@@ -207,9 +302,12 @@ class Engine:
             **_LOCAL_WORKER_CONFIG,
         }
         kwargs = {"local_directory": o.local_directory} if o.local_directory else {}
+        workers, note = local_workers(o, o.local_workers)  # the cores and memory
+        if note:
+            _log.warning("%s", note)
         with dask.config.set(config):
             self._cluster = LocalCluster(
-                n_workers=o.local_workers,
+                n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
                 memory_limit=o.memory_limit,
@@ -226,7 +324,32 @@ class Engine:
 
     def threads(self) -> int:
         """Worker threads the cluster has now (at least 1)."""
-        return max(1, sum(self.client.nthreads().values()))
+        self._check_scheduler()
+        try:
+            return max(1, sum(self.client.nthreads().values()))
+        except (OSError, TimeoutError) as exc:
+            self._check_scheduler()
+            raise self._lost(exc) from None
+
+    def _check_scheduler(self) -> None:
+        """Raise :class:`SchedulerLost` when the client no longer has its scheduler."""
+        if self._client is not None and self._client.status != "running":
+            raise self._lost()
+
+    def _lost(self, exc: BaseException | None = None) -> SchedulerLost:
+        self.lost = True
+        where = self.options.scheduler or "of the local cluster"
+        why = f" ({_one_line(exc)})" if exc is not None else ""
+        return SchedulerLost(
+            f"the scheduler {where} was lost mid-run{why}; a re-run computes what is left"
+        )
+
+    def _next(self, queue):
+        """The next completed future, looking whether the scheduler is still there."""
+        while not queue.has_ready():
+            self._check_scheduler()
+            time.sleep(_POLL_S)
+        return next(queue)
 
     def run(
         self, items: Iterable[Call | Done], *, window: int | None = None
@@ -257,6 +380,7 @@ class Engine:
 
                     limit = window or 2 * self.threads() + 2
                     queue = as_completed()
+                self._check_scheduler()
                 future = self._submit(item)
                 running[future.key] = item
                 queue.add(future)
@@ -264,8 +388,11 @@ class Engine:
                 if exhausted:
                     return
                 continue
-            future = next(queue)
+            future = self._next(queue)
             item = running.pop(future.key)
+            if future.status not in ("finished", "error"):
+                # Cancelled (never by us while it runs): the client lost its scheduler.
+                self._check_scheduler()
             yield self._completed(item, future)
             future.release()
             if window is None and not exhausted:  # workers may have come or gone
@@ -291,7 +418,8 @@ class Engine:
         except Exception as e:  # noqa: BLE001 - cancelled, or the scheduler went away
             exc = e
         if isinstance(exc, KilledWorker):
-            tries = self.options.retries + 1 if self.options.scheduler is None else "several"
+            tries = self.options.retries + 1 if self.options.scheduler is None else 0
+            times = {0: "", 1: ""}.get(tries, f" {tries} times")
             limit = (
                 f" of {self.options.memory_limit}"
                 if self.options.scheduler is None and self.options.memory_limit != "auto"
@@ -299,7 +427,7 @@ class Engine:
             )
             return Completed(
                 item.tag,
-                error=f"the worker running it died {tries} times (a crash, or its memory "
+                error=f"the worker running it died{times} (a crash, or its memory "
                 f"limit{limit})",
             )
         return Completed(item.tag, error=_one_line(exc))
@@ -311,7 +439,9 @@ class Engine:
         for thing in (client, cluster):
             if thing is not None:
                 with contextlib.suppress(Exception):
-                    thing.close(timeout=10)
+                    # A client without its scheduler has nothing to wait for.
+                    thing.close(timeout=2 if self.lost else 10)
+        self._quiet.close()
 
 
 def _one_line(exc: BaseException | None) -> str:

@@ -5,6 +5,11 @@ file's bytes and hashes them with everything else that decides the part's output
 (:func:`part_digest`); a part whose output is current is passed through as skipped, the
 others are sent with their bytes to the workers (:func:`o3dgrasp.batch.work.grasp_part`)
 and come back as rows and file contents.  The caller writes the files.
+
+Which parts are current is decided for the whole catalogue before the cluster starts (a
+first pass that reads and hashes every file but keeps none of their bytes), so that a
+local cluster starts only the workers the parts to compute can use; a part's bytes are
+read again when it is sent.  A failed row's error starts with its file.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -21,7 +27,7 @@ from .. import __version__
 from ..errors import InvalidInputError
 from ..part import PartRequest
 from .catalogue import Catalogue, PartEntry, read_catalogue
-from .engine import Call, ClusterOptions, Done, Engine
+from .engine import Call, ClusterOptions, Done, Engine, local_workers
 from .summary import SummaryRow
 from .work import BodyResult, PartTask, Render, grasp_part
 
@@ -29,7 +35,9 @@ if TYPE_CHECKING:
     from ..gripper import Gripper
     from ..settings import Settings
 
-__all__ = ["PartOutcome", "Skip", "part_digest", "run_catalogue", "skip_current"]
+__all__ = ["PartOutcome", "Skip", "part_digest", "run_catalogue", "skip_current", "with_file"]
+
+_log = logging.getLogger(__name__)
 
 #: Decides, from a part's task and digest, whether its output is current: the earlier
 #: rows to pass through as skipped, or None to compute it.
@@ -105,7 +113,8 @@ def skip_current(previous: Iterable[SummaryRow], *, exists: Callable[[SummaryRow
     """A :data:`Skip` that passes a part through when an earlier run left it current.
 
     Current: the earlier rows of its file all have the same digest and status ok (or
-    skipped), and *exists* finds each row's outputs.
+    skipped), and *exists* finds each row's outputs intact
+    (:meth:`~o3dgrasp.batch.CatalogueWriter.current` checks their sizes and SHA-256).
     """
     by_file: dict[str, list[SummaryRow]] = {}
     for row in previous:
@@ -140,8 +149,11 @@ def run_catalogue(
 ) -> Iterator[PartOutcome]:
     """Grasps for every part of a catalogue, on Dask; yields each part as it completes.
 
-    The catalogue is read, and every gripper loaded, before this returns (a bad gripper
-    file or manifest raises here); the parts are computed while the result is iterated.
+    The catalogue is read, every gripper loaded and an existing scheduler asked whether
+    it is there (:func:`~o3dgrasp.batch.probe.scheduler_address`) before this returns (a
+    bad gripper file, manifest or scheduler raises here); the parts are computed while the
+    result is iterated.  A scheduler lost mid-run raises
+    :class:`~o3dgrasp.batch.engine.SchedulerLost` from the iteration.
     A bad part is a failed outcome, never an exception; the generator's ``close()`` (or
     leaving the loop by an exception, e.g. Ctrl-C) stops the cluster.
 
@@ -207,9 +219,13 @@ def run_catalogue(
         )
         for entry in catalogue.parts
     ]
-    return _outcomes(
-        tasks, render=render, cluster=cluster or ClusterOptions(), skip=skip, gripper_files=files
-    )
+    cluster = cluster or ClusterOptions()
+    if cluster.scheduler:
+        from .probe import scheduler_address
+
+        address = scheduler_address(cluster.scheduler, timeout_s=cluster.timeout_s)
+        cluster = dataclasses.replace(cluster, scheduler=address)
+    return _outcomes(tasks, render=render, cluster=cluster, skip=skip, gripper_files=files)
 
 
 def _read_gripper_file(path: str) -> bytes:
@@ -267,6 +283,20 @@ def _task(
     )
 
 
+def _read_part(task: PartTask) -> tuple[bytes | None, str]:
+    """The part file's bytes, or None and why they cannot be read."""
+    try:
+        with open(task.path, "rb") as f:
+            return f.read(), ""
+    except OSError as exc:
+        reason = (
+            "no such file"
+            if isinstance(exc, FileNotFoundError)
+            else (f"cannot be read ({exc.strerror or type(exc).__name__})")
+        )
+        return None, f"{task.path}: {reason}"
+
+
 def _outcomes(
     tasks: list[PartTask],
     *,
@@ -275,32 +305,39 @@ def _outcomes(
     skip: Skip | None,
     gripper_files: Mapping[str, bytes],
 ) -> Iterator[PartOutcome]:
+    # The first pass: which parts are current (their bytes are let go at once).
+    plan: list[tuple[str, Sequence[SummaryRow] | None]] = []
+    for task in tasks:
+        data, _ = _read_part(task)
+        if data is None:
+            plan.append(("", None))
+            continue
+        digest = part_digest(data, task, gripper_files=gripper_files)
+        plan.append((digest, skip(task, digest) if skip is not None else None))
+    to_compute = sum(1 for digest, earlier in plan if digest and not earlier)
+    if cluster.scheduler is None and to_compute:
+        workers, note = local_workers(cluster, to_compute)
+        if note:
+            _log.warning("%s", note)
+        cluster = dataclasses.replace(cluster, workers=workers)
+
     def items():
-        for index, task in enumerate(tasks):
-            try:
-                with open(task.path, "rb") as f:
-                    data = f.read()
-            except OSError as exc:
-                reason = (
-                    "no such file"
-                    if isinstance(exc, FileNotFoundError)
-                    else (f"cannot be read ({exc.strerror or type(exc).__name__})")
-                )
-                yield Done(
-                    (index, task, ""),
-                    [
-                        BodyResult(
-                            task.name, task.body or "", "failed", error=f"{task.path}: {reason}"
-                        )
-                    ],
-                )
-                continue
-            digest = part_digest(data, task, gripper_files=gripper_files)
-            earlier = skip(task, digest) if skip is not None else None
+        for index, (task, (digest, earlier)) in enumerate(zip(tasks, plan, strict=True)):
             if earlier:
                 yield Done((index, task, digest), [r.skipped() for r in earlier])
-            else:
-                yield Call((index, task, digest), grasp_part, (task, data, render), label="part")
+                continue
+            data, error = _read_part(task)
+            if data is None:
+                failed = BodyResult(task.name, task.body or "", "failed", error=error)
+                yield Done((index, task, ""), [failed])
+                continue
+            now = part_digest(data, task, gripper_files=gripper_files)
+            if now != digest:  # changed since the first pass: judged again
+                earlier = skip(task, now) if skip is not None else None
+                if earlier:
+                    yield Done((index, task, now), [r.skipped() for r in earlier])
+                    continue
+            yield Call((index, task, now), grasp_part, (task, data, render), label="part")
 
     with Engine(cluster) as engine:
         for done in engine.run(items()):
@@ -313,6 +350,11 @@ def _outcomes(
                 yield _outcome(
                     r, task, digest, index=index, body_index=k, last=k == len(results) - 1
                 )
+
+
+def with_file(path: str, error: str) -> str:
+    """*error* as a failed row says it: starting with the part's file."""
+    return error if error.startswith(f"{path}:") or error == path else f"{path}: {error}"
 
 
 def _outcome(
@@ -336,7 +378,7 @@ def _outcome(
         best_score=r.best_score,
         holds=r.holds,
         seconds=r.seconds,
-        error=r.error,
+        error=with_file(task.path, r.error) if r.status == "failed" else r.error,
         digest=digest if r.status == "ok" else "",
     )
     return PartOutcome(row, r.files, r.warnings, index=index, body_index=body_index, last=last)

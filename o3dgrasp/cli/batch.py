@@ -36,6 +36,8 @@ _FAILED_SHOWN = 20
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ..batch.engine import cores
+
     p = sub.add_parser(
         "batch",
         help=HELP,
@@ -72,7 +74,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         required=True,
         help="where the outputs go: DIR/<part>.json, DIR/catalogue.csv, DIR/catalogue.json, "
-        "DIR/index.html, DIR/pictures/",
+        "DIR/index.html, DIR/pictures/; a new or empty folder, or an earlier batch's output "
+        "(no other files)",
     )
     add_projection_options(
         p,
@@ -112,20 +115,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=int,
         metavar="N",
         help=f"worker processes on this machine, one thread each (default: the number of "
-        f"cores, {os.cpu_count()})",
+        f"cores, {cores()}); never more than the parts to compute, the cores and the memory "
+        "(1 GiB a worker, or --memory-limit) allow",
     )
     run.add_argument(
         "--memory-limit",
         default="auto",
         metavar="SIZE",
-        help="memory limit of each local worker, e.g. 2GiB; a worker over it is restarted "
-        "and its part retried (default auto: the machine's memory shared out evenly)",
+        help="memory limit of each local worker, e.g. 2GiB (at least 512MiB); a worker over "
+        "it is restarted and its part retried (default auto: the machine's memory shared "
+        "out evenly)",
     )
     run.add_argument(
         "--scheduler",
         metavar="ADDRESS",
         help="run on an existing Dask cluster: its scheduler's address (tcp://host:8786) "
-        "or a scheduler file; --workers and --memory-limit are then the cluster's own",
+        "or a scheduler file, asked before any work; --workers and --memory-limit are then "
+        "the cluster's own",
     )
     run.add_argument(
         "--retries",
@@ -146,7 +152,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 class _Progress:
-    """A bar on a terminal, a line every ``every_s`` otherwise, nothing with -q."""
+    """A bar on a terminal, a line every ``every_s`` otherwise, nothing with -q.
+
+    It counts rows, as the summary does: a file is one until its bodies are known (a
+    multi-body file's outcomes come together, all but the last with ``last`` false).
+    """
 
     def __init__(self, total: int, *, quiet: bool, every_s: float = 10.0) -> None:
         self.total, self.done, self.failed, self.skipped = total, 0, 0, 0
@@ -164,10 +174,11 @@ class _Progress:
         status = outcome.row.status
         self.failed += status == "failed"
         self.skipped += status == "skipped"
-        if not outcome.last:
-            return
         self.done += 1
+        if not outcome.last:  # one more body than the file's one row
+            self.total += 1
         if self._bar is not None:
+            self._bar.total = self.total
             self._bar.set_postfix_str(
                 f"{self.failed} failed, {self.skipped} skipped", refresh=False
             )
@@ -175,6 +186,17 @@ class _Progress:
         elif not self._quiet and time.monotonic() - self._last >= self._every:
             self._last = time.monotonic()
             print(self.line(), file=sys.stderr, flush=True)
+
+    def finish(self, rows) -> None:
+        """The run's end: the counts of its summary *rows* (with the rows of the files a
+        lost scheduler left undone), so that the bar ends at N/N as the summary says."""
+        self.total = self.done = len(rows)
+        self.failed = sum(r.status == "failed" for r in rows)
+        self.skipped = sum(r.status == "skipped" for r in rows)
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.n = self.done
+            self._bar.set_postfix_str(f"{self.failed} failed, {self.skipped} skipped")
 
     def line(self) -> str:
         elapsed = time.monotonic() - self.t0
@@ -194,10 +216,10 @@ class _Progress:
 
 def run_batch(args: argparse.Namespace) -> int:
     from ..batch.catalogue import read_catalogue
-    from ..batch.engine import ClusterOptions
+    from ..batch.engine import ClusterOptions, SchedulerLost
     from ..batch.index import write_index
     from ..batch.run import run_catalogue, skip_current
-    from ..batch.summary import read_summary, summary_rows
+    from ..batch.summary import summary_rows
     from ..batch.write import CatalogueWriter
     from ..figures import is_report_file, require_matplotlib
     from ..outputs import render_part
@@ -223,18 +245,21 @@ def run_batch(args: argparse.Namespace) -> int:
         raise InvalidInputError(text) from None
     require_matplotlib()  # the index pictures
     wanted = ("json", *(("report",) if args.report else ()), *(("rrd",) if args.rrd else ()))
+    # Checked, not yet made: nothing is written before the scheduler has answered.
     writer = CatalogueWriter(
         args.out_dir,
         kinds=wanted,
         replaceable=is_report_file,
         inputs=[args.catalogue, *args.gripper],
+        catalogue_folder=args.catalogue if os.path.isdir(args.catalogue) else None,
+        create=False,
     )
     catalogue = read_catalogue(args.catalogue, exclude=[args.out_dir])
     if not catalogue.parts:
         raise InvalidInputError(f"{args.catalogue}: no part files in it")
     skip = None
     if not args.force:
-        skip = skip_current(read_summary(writer.root / "catalogue.json"), exists=writer.exists)
+        skip = skip_current(writer.earlier.rows, exists=writer.current)
     render = functools.partial(
         render_part, report=args.report, rrd=args.rrd, rrd_grasps=args.rrd_grasps
     )
@@ -251,7 +276,8 @@ def run_batch(args: argparse.Namespace) -> int:
         body=args.body,
         min_safety=args.min_safety,
         adjust=lambda gripper: grippers_with_motion([gripper], args)[0],
-    )
+    )  # the grippers are loaded and --scheduler has answered
+    writer.create()
     progress = _Progress(len(catalogue.parts), quiet=args.quiet)
     done: list = []
     interrupted = False
@@ -265,15 +291,19 @@ def run_batch(args: argparse.Namespace) -> int:
             progress.note(outcome)
     except KeyboardInterrupt:
         interrupted = True
+    except SchedulerLost as exc:  # the rows not done say so
+        broken = str(exc)
     except O3dGraspError:
-        if not done:  # e.g. no scheduler at --scheduler: a bad argument
+        if not done:  # e.g. the scheduler went away before it took a part: a bad argument
+            progress.close()
             raise
         broken = "the batch stopped: " + " ".join(str(sys.exc_info()[1]).split())
     except Exception as exc:  # noqa: BLE001 - the cluster went away: still write the summary
         broken = f"the batch stopped: {type(exc).__name__}: {' '.join(str(exc).split())}"
-    finally:
-        progress.close()
     rows = summary_rows(done, catalogue, broken=broken)
+    if not interrupted:
+        progress.finish(rows)
+    progress.close()
     write_index(writer, rows, catalogue=catalogue.location, settings=describe(settings))
     outcomes.close()  # stops the cluster (already stopped when the loop ended by itself)
     if not args.quiet:
