@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,30 @@ from o3dgrasp.testing import shapes
 
 # Our runs never talk to Rerun's usage-data service (the SDK's viewer/CLI honour CI).
 os.environ.setdefault("CI", "1")
+
+#: The checkout under test.  Tests build every path to its files from here, never from the
+#: working directory (the fixtures below run each test in a temporary folder).
+ROOT = Path(__file__).resolve().parents[1]
+# Child processes (``python -m o3dgrasp``, ``python -c``, Dask workers) import this checkout's
+# package too, whatever their working directory and whichever checkout is installed.
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p
+)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_in_a_temporary_folder(tmp_path_factory):
+    """Session and module fixtures run in a temporary folder, not where pytest started."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp_path_factory.mktemp("cwd"))
+        yield
+
+
+@pytest.fixture(autouse=True)
+def _in_a_temporary_folder(tmp_path, monkeypatch):
+    """Each test runs in its own temporary folder: a path relative to the working directory
+    (a sample, a tool, an output) fails here instead of depending on where pytest started."""
+    monkeypatch.chdir(tmp_path)
 
 
 def write_mesh(path, vertices, triangles) -> str:

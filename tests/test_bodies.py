@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -14,7 +16,7 @@ from o3dgrasp.testing import shapes
 
 from .conftest import write_mesh
 
-SMALL = "samples/grippers/pad_small.toml"
+SMALL = str(Path(__file__).resolve().parents[1] / "samples/grippers/pad_small.toml")
 
 
 def _join(*meshes):

@@ -17,6 +17,7 @@ from o3dgrasp.testing.scans import synthetic_scan, write_cloud
 
 from .conftest import circle_gripper
 
+SMALL = str(Path(__file__).resolve().parents[1] / "samples/grippers/pad_small.toml")
 PLATE = shapes.plate_with_holes((60.0, 40.0), holes=((20.0, 20.0, 12.0),))
 
 
@@ -388,7 +389,7 @@ def test_degenerate_clouds_are_one_line_errors(tmp_path, capsys, make, words):
 
     path = tmp_path / "bad.npy"
     np.save(path, make(np.random.default_rng(3)))
-    code = main(["-q", "grasp", str(path), "-g", "samples/grippers/pad_small.toml", "--mass", "1"])
+    code = main(["-q", "grasp", str(path), "-g", SMALL, "--mass", "1"])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("o3dgrasp: error: ") and err.count("\n") == 1, err
     assert "bad.npy" in err and words in err

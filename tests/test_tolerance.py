@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +23,10 @@ from o3dgrasp.tolerance import (
 )
 
 from .test_body import _cup, _u_channel
+
+ROOT = Path(__file__).resolve().parents[1]
+PLATE = str(ROOT / "samples/parts/plate_holes.stl")
+SMALL = str(ROOT / "samples/grippers/pad_small.toml")
 
 WORLD = Settings(view_axes="world")
 
@@ -190,7 +195,7 @@ def test_the_body_limits_the_tolerance():
 def test_switchable_pads_keep_the_pads_they_switched_on(holed_plate):
     """cups_4: the offset under which every cup that is on at the grasp stays on, brute
     force over every pixel of the view."""
-    gripper = load_gripper("samples/grippers/cups_4.toml")
+    gripper = load_gripper(ROOT / "samples/grippers/cups_4.toml")
     settings = Settings(angle_step_deg=45.0)
     result = generate_grasps(holed_plate, gripper, settings)
     plan = angle_plan(gripper, pixel_size_mm=1.0, angle_step_deg=45.0)
@@ -222,7 +227,7 @@ def test_switchable_pads_keep_the_pads_they_switched_on(holed_plate):
 
 
 def test_min_tolerance_drops_the_grasps_below_it(holed_plate):
-    gripper = load_gripper("samples/grippers/pad_small.toml")
+    gripper = load_gripper(SMALL)
     every = generate_grasps(holed_plate, gripper).selected.grasps
     kept = generate_grasps(holed_plate, gripper, Settings(min_tolerance_mm=5.0)).selected.grasps
     expected = [g for g in every if g.tolerance_mm >= 5.0]
@@ -234,7 +239,7 @@ def test_min_tolerance_drops_the_grasps_below_it(holed_plate):
 def test_the_cli_drops_grasps_and_prints_the_tolerance(tmp_path, capsys):
     out = tmp_path / "g.json"
     code = main(
-        ["grasp", "samples/parts/plate_holes.stl", "-g", "samples/grippers/pad_small.toml",
+        ["grasp", PLATE, "-g", SMALL,
          "--min-tolerance", "3", "--out", str(out), "--show", "3"]
     )
     assert code == 0
@@ -251,7 +256,7 @@ def test_the_cli_drops_grasps_and_prints_the_tolerance(tmp_path, capsys):
 
 def test_a_negative_min_tolerance_is_a_one_line_error(capsys):
     code = main(
-        ["grasp", "samples/parts/plate_holes.stl", "-g", "samples/grippers/pad_small.toml",
+        ["grasp", PLATE, "-g", SMALL,
          "--min-tolerance", "-1"]
     )
     assert code == 2
