@@ -91,6 +91,8 @@ def shared_cluster():
             dashboard_address=None,
             memory_limit="3GiB",
             silence_logs=50,
+            # no HTTP server on Dask's usual port 8787 (taken by a second test run: a warning)
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         )
     try:
         yield cluster.scheduler_address
