@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +41,18 @@ def _in_a_temporary_folder(tmp_path, monkeypatch):
     """Each test runs in its own temporary folder: a path relative to the working directory
     (a sample, a tool, an output) fails here instead of depending on where pytest started."""
     monkeypatch.chdir(tmp_path)
+
+
+def run_cli(*argv, cwd=None, timeout_s: float = 300) -> subprocess.CompletedProcess:
+    """``python -m o3dgrasp ARGV`` in a child process: its exit code, stdout and stderr as text."""
+    return subprocess.run(
+        [sys.executable, "-m", "o3dgrasp", *map(str, argv)],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        cwd=cwd,
+    )
 
 
 def write_mesh(path, vertices, triangles) -> str:

@@ -106,9 +106,14 @@ def test_native_readers_never_crash(tmp_path):
 _TWO_CLI_CASES = NATIVE + ("ply_cloud", "ply_cloud_ascii", "pcd_binary", "xyz", "npy")
 
 
+#: Formats whose command starts a Dask cluster per case (batch over a manifest): their
+#: reader is fuzzed in this process above, the command by tools/fuzz.py's campaigns.
+_NO_CLI_CASE = ("manifest_csv", "manifest_toml")
+
+
 def test_the_command_line_survives_hostile_files_of_every_format(tmp_path):
     cases = []
-    for name in fuzz.FORMATS:
+    for name in (n for n in fuzz.FORMATS if n not in _NO_CLI_CASE):
         n = 2 if name in _TWO_CLI_CASES else 1
         picked = random.Random(f"{SEED}:{name}:cli").sample(list(fuzz.MUTATIONS), n)
         cases += fuzz.make_cases(tmp_path / name, [name], n, seed=SEED, mutations=picked)

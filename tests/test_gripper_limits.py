@@ -4,8 +4,6 @@ file, the key and the value, quickly and in little memory, before any raster is 
 from __future__ import annotations
 
 import resource
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +14,7 @@ from o3dgrasp.gripper import angle_plan, gripper_from_dict
 from o3dgrasp.gripper import plan as plan_module
 from o3dgrasp.part import make_part
 from o3dgrasp.testing import shapes
+from tests.conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 CIRCLE = '[[pads]]\nshape = "circle"\ndiameter = 20\n'
@@ -129,22 +128,13 @@ def test_the_command_refuses_them_before_any_work(tmp_path, text):
     process that stays small: no raster is made."""
     gripper = _files(tmp_path, text)
     out = tmp_path / "grasps.json"
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "o3dgrasp",
-            "grasp",
-            str(ROOT / "samples/parts/plate_holes.stl"),
-            "-g",
-            str(gripper),
-            "--out",
-            str(out),
-        ],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=60,
+    run = run_cli(
+        "grasp",
+        str(ROOT / "samples/parts/plate_holes.stl"),
+        "-g",
+        str(gripper),
+        "--out",
+        str(out),
         cwd=tmp_path,
     )
     peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # the largest child yet

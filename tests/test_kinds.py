@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +14,7 @@ from o3dgrasp.gripper import KINDS, Kind, angle_plan, gripper_from_dict, registe
 from o3dgrasp.gripper.kinds import Magnetic, Vacuum
 from o3dgrasp.part import make_part
 from o3dgrasp.testing import shapes
+from tests.conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 CIRCLE = {"pads": [{"shape": "circle", "diameter": 20.0}]}
@@ -122,24 +121,15 @@ def test_an_unknown_kind_is_one_line_exit_2_and_nothing_written(tmp_path):
     toml = tmp_path / "electro.toml"
     toml.write_text('kind = "electrostatic"\n[[pads]]\nshape = "circle"\ndiameter = 20\n')
     out = tmp_path / "grasps.json"
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "o3dgrasp",
-            "grasp",
-            str(ROOT / "samples/parts/plate_holes.stl"),
-            "-g",
-            str(toml),
-            "--out",
-            str(out),
-            "--rrd",
-            str(tmp_path / "run.rrd"),
-        ],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    run = run_cli(
+        "grasp",
+        str(ROOT / "samples/parts/plate_holes.stl"),
+        "-g",
+        str(toml),
+        "--out",
+        str(out),
+        "--rrd",
+        str(tmp_path / "run.rrd"),
         cwd=tmp_path,
     )
     assert run.returncode == 2

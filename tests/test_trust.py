@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,22 +14,12 @@ from o3dgrasp.cli import main
 from o3dgrasp.part import load_bodies
 from o3dgrasp.testing import shapes
 from o3dgrasp.testing.scans import write_cloud
+from tests.conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = ROOT / "samples/bin"
 PLATE = ROOT / "samples/parts/plate_holes.stl"
 SMALL = ROOT / "samples/grippers/pad_small.toml"
-
-
-def _cli(*argv, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "o3dgrasp", *map(str, argv)],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=cwd,
-    )
 
 
 @pytest.mark.parametrize(
@@ -59,7 +47,7 @@ def _cli(*argv, cwd=None) -> subprocess.CompletedProcess:
     ],
 )
 def test_argparse_errors_are_one_line_without_usage(argv, line):
-    run = _cli(*argv)
+    run = run_cli(*argv)
     assert run.returncode == 2 and run.stdout == ""
     assert run.stderr.count("\n") == 1 and run.stderr.startswith(line), run.stderr
     assert "usage:" not in run.stderr
@@ -115,7 +103,7 @@ def test_values_may_start_with_a_minus(tmp_path, capsys):
     )
     assert grid.read_text().count("\n") > 5
     # an option's own name is not a value: `--out --rrd` stays the error it is
-    err = _cli("grasp", PLATE, "-g", SMALL, "--out", "--rrd", "x.rrd").stderr
+    err = run_cli("grasp", PLATE, "-g", SMALL, "--out", "--rrd", "x.rrd").stderr
     assert "argument --out/-o: expected one argument" in err
 
 

@@ -29,17 +29,19 @@ from typing import TYPE_CHECKING
 
 from .._lazy import lazy_names
 
+# The settings, inputs and verdicts: plain dataclasses, light to import.
+from ..results.picking import (
+    FREE,
+    REASONS,
+    BinGeometry,
+    BinScene,
+    InstanceGrasps,
+    InstancePicks,
+    PickResult,
+    PickSettings,
+)
+
 if TYPE_CHECKING:
-    from ..results.picking import (
-        FREE,
-        REASONS,
-        BinGeometry,
-        BinScene,
-        InstanceGrasps,
-        InstancePicks,
-        PickResult,
-        PickSettings,
-    )
     from .checks import check_picks
     from .inputs import box_bin, load_scene, parse_bin
 
@@ -58,25 +60,6 @@ __all__ = [
     "parse_bin",
 ]
 
-_WHERE = {
-    "check_picks": "checks",
-    "box_bin": "inputs",
-    "load_scene": "inputs",
-    "parse_bin": "inputs",
-    **{
-        name: ".results.picking"  # -> o3dgrasp.results.picking
-        for name in (
-            "FREE",
-            "REASONS",
-            "BinGeometry",
-            "BinScene",
-            "InstanceGrasps",
-            "InstancePicks",
-            "PickResult",
-            "PickSettings",
-        )
-    },
-}
-
+_WHERE = {"check_picks": "checks", "box_bin": "inputs", "load_scene": "inputs", "parse_bin": "inputs"}
 
 __getattr__, __dir__ = lazy_names(globals(), _WHERE, __all__)
