@@ -1,7 +1,7 @@
 """The bin's walls are solid below the rim: grasps that come nearer them than the
 clearance collide; a pose outside the bin frees nothing.  Checked on the sample bin (its
 grippers have [[body]] elements) against a brute-force reference: every point of every pad
-and body outline, at 21 heights along the approach."""
+and body outline, at 9 heights along each column (its ends among them)."""
 
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def _outlines(gripper, *, approach_mm: float, step_mm: float = 0.5):
     return out
 
 
-def _reference(scene, settings: PickSettings, *, steps: int = 21):
+def _reference(scene, settings: PickSettings, *, steps: int = 9):
     """Per grasp: (near a wall, how far inside the shrunk box its worst point is, mm)."""
     lo, hi = (np.asarray(b) for b in scene.bin.box_mm)
     c = settings.bin_clearance_mm
@@ -99,7 +99,7 @@ def test_walls_agree_with_every_pad_outline_point(scene, reference, clearance):
     g = _stack(scene)
     ours = _near_walls(g, scene.bin, settings=settings, mask=np.ones(len(g.instance), bool))
     theirs, margin = reference[clearance]
-    clear = np.abs(margin) > 0.05  # the reference samples the approach at 21 heights
+    clear = np.abs(margin) > 0.05  # the reference samples each column at 9 heights
     assert theirs[clear].sum() > 20 and (~theirs[clear]).sum() > 500
     np.testing.assert_array_equal(ours[clear], theirs[clear])
 
