@@ -184,3 +184,20 @@ def test_a_box_bin_outside_of_the_floor_below_it(scene):
     below = [p for p in result.instances if p.outside_bin]
     assert {p.id for p in below} >= {"hex_covered", "slots_under", "bracket"}
     assert all(len(p.free) == 0 for p in below)
+
+
+def test_a_mesh_bin_blocks_like_the_box_it_is(scene, reference):
+    """The inner box as a mesh (no box given): distance and behind-the-wall tests instead of
+    the box's exact columns; they agree wherever the reference is clear of the decision."""
+    box = scene.bin
+    mesh = replace(box, box_mm=None, path="box.stl")
+    g = _stack(scene)
+    # a third of the grasps from above (from below, the floor decides, not the walls):
+    # distances are slow
+    some = (np.arange(len(g.instance)) % 3 == 0) & (g.world_from_tcp[:, 2, 2] < 0)
+    ours = _near_walls(g, mesh, settings=PickSettings(), mask=some)
+    _, margin = reference[5.0]
+    sure_near, sure_far = some & (margin < -1.0), some & (margin > 1.0)
+    assert sure_near.sum() > 10 and sure_far.sum() > 100
+    np.testing.assert_array_equal(ours[sure_near], True)
+    np.testing.assert_array_equal(ours[sure_far], False)

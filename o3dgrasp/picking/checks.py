@@ -286,12 +286,14 @@ def _outside_box(near: np.ndarray, far: np.ndarray, box_mm, *, clearance_mm: flo
 
 def _near_mesh(near: np.ndarray, far: np.ndarray, bin_geometry, *, clearance_mm: float):
     """(n,) whether points along the segments near -> far come within the clearance of a
-    mesh bin's surface, or lie behind it (seen from the bin's vertical axis)."""
+    mesh bin's walls (its faces steeper than 45°: the floor is the parts' to lie on), or lie
+    behind them (seen from the bin's vertical axis)."""
     o3d = import_open3d()
+    v, t = bin_geometry.vertices_mm, bin_geometry.triangles
+    normal = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    steep = np.abs(normal[:, 2]) < np.sqrt(0.5) * np.linalg.norm(normal, axis=1)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        bin_geometry.vertices_mm.astype(np.float32), bin_geometry.triangles.astype(np.uint32)
-    )
+    scene.add_triangles(v.astype(np.float32), t[steep].astype(np.uint32))
     length = float(np.linalg.norm(far - near, axis=-1).max(initial=0.0))
     steps = max(1, math.ceil(length / max(clearance_mm, 1.0)))
     t = np.linspace(0.0, 1.0, steps + 1)
