@@ -223,7 +223,7 @@ def test_output_file_gets_the_usual_permissions(tmp_path):
 
 
 def test_a_closed_pipe_is_no_traceback():
-    cmd = f"{sys.executable} -m o3dgrasp grasp {PLATE} -g {SMALL} | head -1"
+    cmd = f"{sys.executable} -m o3dgrasp grasp {PLATE} -g {SMALL} --pixel-size 2 | head -1"
     out = subprocess.run(["bash", "-c", cmd], check=False, capture_output=True, text=True)
     assert out.stdout.startswith("part: ") and "Traceback" not in out.stderr
 

@@ -101,7 +101,7 @@ def test_a_report_folder_holding_other_files_is_not_emptied(work, capsys):
 def test_out_dash_writes_only_the_json_to_stdout():
     out = subprocess.run(
         [sys.executable, "-m", "o3dgrasp", "grasp", str(PLATE), "-g", str(SMALL), "--out", "-",
-         "--max-grasps", "2"],
+         "--max-grasps", "2", "--pixel-size", "2"],
         capture_output=True, text=True, check=True,
     )
     doc = json.loads(out.stdout)  # nothing but the document
