@@ -162,10 +162,10 @@ class CatalogueWriter:
     def _layout(self, name: str) -> list[str]:
         """The files a part *name* of an earlier run may have left (by the layout)."""
         out = []
-        for kind in LAYOUT:
-            rel = self.relative(kind, name)
+        for output in LAYOUT:
+            rel = self.relative(output, name)
             p = self.root / rel
-            if kind == "report" and p.is_dir():
+            if output == "report" and p.is_dir():
                 out += [f"{rel}/{e.name}" for e in os.scandir(p) if e.is_file()]
             elif p.is_file():
                 out.append(rel)
@@ -203,9 +203,9 @@ class CatalogueWriter:
         if not row.outputs:
             return False
         paths = {rel for rel, _, _ in row.outputs}
-        for kind in self.kinds:
-            rel = self.relative(kind, row.part)
-            if kind == "report":
+        for output in self.kinds:
+            rel = self.relative(output, row.part)
+            if output == "report":
                 if not any(p.startswith(rel + "/") for p in paths):
                     return False
             elif rel not in paths:

@@ -75,7 +75,7 @@ def read_mesh(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
 def _indices(p: Path, triangles, vertex_count: int) -> np.ndarray:
     """*triangles* as (M, 3) int64 after checking each names one of the vertices."""
     t = np.asarray(triangles)
-    if t.dtype.kind == "f":
+    if np.issubdtype(t.dtype, np.floating):
         whole = np.isfinite(t) & (t == np.floor(t))
         if not whole.all():
             bad = t.reshape(-1)[np.flatnonzero(~whole.reshape(-1))[0]]
