@@ -117,13 +117,20 @@ class BodyElement:
             out = np.zeros(np.shape(x), bool)
             out[inside] = self.grid[i[inside], j[inside]]
             return out
-        dx, dy = x - self.x_mm, y - self.y_mm
-        if self.shape == "cylinder":
-            return dx * dx + dy * dy < (self.diameter_mm / 2) ** 2
-        c, s = math.cos(math.radians(self.angle_deg)), math.sin(math.radians(self.angle_deg))
-        u, v = c * dx + s * dy, -s * dx + c * dy
-        half_w, half_h = self.width_mm / 2, self.height_mm / 2
-        return (-half_w <= u) & (u < half_w) & (-half_h <= v) & (v < half_h)
+        return inside_outline(self, x, y, circle=self.shape == "cylinder")
+
+
+def inside_outline(shape, x: np.ndarray, y: np.ndarray, *, circle: bool) -> np.ndarray:
+    """Which points (mm) lie inside a circle (``diameter_mm``) or a turned rectangle
+    (``width_mm`` along x, ``height_mm`` along y, ``angle_deg``) centred at (``x_mm``,
+    ``y_mm``): a pad's or a body element's outline, with half-open edges."""
+    dx, dy = x - shape.x_mm, y - shape.y_mm
+    if circle:
+        return dx * dx + dy * dy < (shape.diameter_mm / 2) ** 2
+    c, s = math.cos(math.radians(shape.angle_deg)), math.sin(math.radians(shape.angle_deg))
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    half_w, half_h = shape.width_mm / 2, shape.height_mm / 2
+    return (-half_w <= u) & (u < half_w) & (-half_h <= v) & (v < half_h)
 
 
 # ------------------------------------------------------------------------------ rasterising

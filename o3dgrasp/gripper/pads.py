@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .body import TIE_SHIFT, BodyElement, body_symmetric
+from .body import TIE_SHIFT, BodyElement, body_symmetric, inside_outline
 from .kinds import DEFAULT_RIM_WIDTH_MM, Kind, kind_named
 
 __all__ = [
@@ -60,13 +60,7 @@ class Pad:
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Which gripper-frame points (mm) lie on the pad."""
-        dx, dy = x - self.x_mm, y - self.y_mm
-        if self.shape == "circle":
-            return dx * dx + dy * dy < (self.diameter_mm / 2) ** 2
-        c, s = math.cos(math.radians(self.angle_deg)), math.sin(math.radians(self.angle_deg))
-        u, v = c * dx + s * dy, -s * dx + c * dy
-        half_w, half_h = self.width_mm / 2, self.height_mm / 2
-        return (-half_w <= u) & (u < half_w) & (-half_h <= v) & (v < half_h)
+        return inside_outline(self, x, y, circle=self.shape == "circle")
 
 
 @dataclass(frozen=True, slots=True)
