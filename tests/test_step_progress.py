@@ -23,7 +23,7 @@ class _Terminal(io.StringIO):
 
 def test_a_slow_conversion_shows_a_line_that_counts_the_seconds(monkeypatch, tmp_path):
     # the child waits, then fails: the line runs from 0 s until the one-line error
-    monkeypatch.setattr(step_source, "_CHILD", "import sys, time; time.sleep(2.3); sys.exit(3)")
+    monkeypatch.setattr(step_source, "_CHILD", "import sys, time; time.sleep(3.2); sys.exit(3)")
     terminal = _Terminal()
     monkeypatch.setattr(sys, "stderr", terminal)
     rc = main(["grasp", str(STEP), "-g", str(SMALL), "--out", str(tmp_path / "g.json")])
