@@ -25,6 +25,7 @@ import numpy as np
 
 from .. import _checks
 from ..errors import InvalidInputError
+from ._raster import TIE_SHIFT, inside_outline
 
 __all__ = [
     "DEFAULT_BAND_MM",
@@ -49,11 +50,6 @@ _KEYS = {
     "box": {"shape", "width", "height", "angle", "x", "y", "z_min", "z_max"},
     "mesh": {"shape", "mesh", "mesh_units", "band"},
 }
-# Pixel centres exactly on an edge are decided as if shifted by this fraction of a pixel
-# along the gripper's +x and +y (the half-open rule): body and pads (pads.py) share it, so
-# that a 40 x 20 mm rectangle covers exactly 800 pixels at 1 mm and touching pads never
-# share a pixel.
-TIE_SHIFT = 1e-7
 # A mesh's footprint is sampled on a grid of at most this many cells along its longer side.
 _MESH_GRID_CELLS = 400
 # Heights below the contact plane a mesh may reach by rounding (mm).
@@ -118,19 +114,6 @@ class BodyElement:
             out[inside] = self.grid[i[inside], j[inside]]
             return out
         return inside_outline(self, x, y, circle=self.shape == "cylinder")
-
-
-def inside_outline(shape, x: np.ndarray, y: np.ndarray, *, circle: bool) -> np.ndarray:
-    """Which points (mm) lie inside a circle (``diameter_mm``) or a turned rectangle
-    (``width_mm`` along x, ``height_mm`` along y, ``angle_deg``) centred at (``x_mm``,
-    ``y_mm``): a pad's or a body element's outline, with half-open edges."""
-    dx, dy = x - shape.x_mm, y - shape.y_mm
-    if circle:
-        return dx * dx + dy * dy < (shape.diameter_mm / 2) ** 2
-    c, s = math.cos(math.radians(shape.angle_deg)), math.sin(math.radians(shape.angle_deg))
-    u, v = c * dx + s * dy, -s * dx + c * dy
-    half_w, half_h = shape.width_mm / 2, shape.height_mm / 2
-    return (-half_w <= u) & (u < half_w) & (-half_h <= v) & (v < half_h)
 
 
 # ------------------------------------------------------------------------------ rasterising

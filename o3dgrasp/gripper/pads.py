@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .body import TIE_SHIFT, BodyElement, body_symmetric, inside_outline
+from ._raster import TIE_SHIFT, inside_outline
+from .body import BodyElement, body_symmetric
 from .kinds import DEFAULT_RIM_WIDTH_MM, Kind, kind_named
 
 __all__ = [
