@@ -27,8 +27,10 @@ demo: $(STAMP)
 		--gripper samples/grippers/pad_small.toml --gripper samples/grippers/pad_large.toml \
 		--out out/grasps.json --rrd out/plate_holes.rrd
 
+# One worker per core; --dist loadfile keeps each test file (and its module fixtures) on
+# one worker.  A serial run, for a debugger or a plain traceback: .venv/bin/python -m pytest -n 0
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench.py

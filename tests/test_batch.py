@@ -91,6 +91,8 @@ def shared_cluster():
             dashboard_address=None,
             memory_limit="3GiB",
             silence_logs=50,
+            # no HTTP server on Dask's usual port 8787 (taken by a second test run: a warning)
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         )
     try:
         yield cluster.scheduler_address
@@ -428,6 +430,12 @@ def test_a_worker_that_dies_is_retried_then_its_part_fails(tmp_path, shared_clus
             cluster=ClusterOptions(scheduler=shared_cluster),
         )
     )
+    # Both workers restarted before the next test: a nanny restarting its worker sets Dask's
+    # pre-spawn variables (MALLOC_TRIM_THRESHOLD_) in this process's environment.
+    from distributed import Client
+
+    with Client(shared_cluster, timeout=30) as client:
+        client.wait_for_workers(2, timeout=60)
     rows = {o.row.part: o.row for o in outcomes}
     assert rows["kill_me"].status == "failed" and "worker running it died" in rows["kill_me"].error
     assert rows["a"].status == rows["b"].status == "ok"
