@@ -562,9 +562,10 @@ def test_an_existing_cluster_gives_the_same_outputs(first_run, tmp_path):
             ]
         )
     finally:
+        # The worker first, while its scheduler still answers: a worker whose scheduler goes
+        # away as it stops is only killed after its nanny's 8 s grace.
         for p in reversed(procs):
             p.terminate()
-        for p in reversed(procs):
             try:
                 p.wait(timeout=15)
             except subprocess.TimeoutExpired:

@@ -46,8 +46,26 @@ def test_every_format_is_fuzzed():
     assert set(PURE) | set(NATIVE) == set(fuzz.FORMATS)
 
 
+@pytest.fixture(scope="module")
+def _sources_looked_up_once():
+    """The installed sources, looked up once for the module's ~2000 reads rather than once a
+    read (each lookup reads the entry points of every installed distribution)."""
+    import functools
+
+    import o3dgrasp.sources
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(
+            o3dgrasp.sources,
+            "installed_sources",
+            functools.cache(o3dgrasp.sources.installed_sources),
+        )
+        yield
+
+
 @pytest.mark.filterwarnings("error")  # a warning would be one more line on the console
 @pytest.mark.parametrize("name", PURE)
+@pytest.mark.usefixtures("_sources_looked_up_once")
 def test_pure_readers_raise_only_one_line_errors_that_name_the_file(tmp_path, capfd, name):
     kind = fuzz.FORMATS[name].kind
     for case in fuzz.seed_cases(tmp_path / "seeds", [name]):

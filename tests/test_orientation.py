@@ -139,8 +139,8 @@ def test_per_pad_flags_over_a_hole_under_one_cup():
 
 
 def test_holding_force_on_a_plain_plate_matches_a_hand_calculation():
-    plate = make_part(*shapes.box((200.0, 100.0, 2.0), center=(100, 50, 1)))
-    weight = 200 * 100 * 2 * 1e-3 * 7.85 * 1e-3 * 9.80665  # 40 cm3 of steel: 3.08 N
+    plate = make_part(*shapes.box((100.0, 50.0, 2.0), center=(50, 25, 1)))
+    weight = 100 * 50 * 2 * 1e-3 * 7.85 * 1e-3 * 9.80665  # 10 cm3 of steel: 0.77 N
     pad = Gripper("pad", "vacuum", 1.0, (Pad("circle", 0, 0, diameter_mm=20.0),), vacuum_kpa=60.0)
     settings = Settings(pixel_size_mm=0.25, accel_m_s2=4.903325, max_grasps=1)
     result = generate_grasps(plate, pad, settings)

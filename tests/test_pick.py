@@ -111,7 +111,7 @@ def _reference(parts, scene: BinScene, *, settings: PickSettings, check: np.ndar
         poses = g.world_from_tcp[idx]
         centre = poses[:, :3, 3] - poses[:, :3, 2] * (reach + clear) / 2
         ball = np.hypot(radius + BAND_MM, (reach - clear) / 2 + BAND_MM)
-        for j, near in enumerate(tree.query_ball_point(centre, ball)):
+        for j, near in enumerate(tree.query_ball_point(centre, ball, return_sorted=False)):
             if not near:
                 continue
             local = (points[near] - poses[j, :3, 3]) @ poses[j, :3, :3]

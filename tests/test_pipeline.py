@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
@@ -17,16 +18,43 @@ from .conftest import circle_gripper
 HOLES = shapes.DEFAULT_PLATE_HOLES
 
 
-def _on_material_fraction(center_xy, radius, step=0.05):
-    """Fraction of a disc that lies on the 300 x 200 benchmark plate (fine sampling)."""
+@functools.cache
+def _material_lattice(step: float, margin: float):
+    """The 300 x 200 benchmark plate sampled once on the points ((k + 1/2) * step) of a
+    lattice reaching *margin* beyond its edges: True on material."""
+    pad = round(margin / step)
+    xs = (np.arange(-pad, round(300 / step) + pad) + 0.5) * step
+    ys = (np.arange(-pad, round(200 / step) + pad) + 0.5) * step
+    on = ((ys >= 0) & (ys <= 200))[:, None] & ((xs >= 0) & (xs <= 300))[None, :]
+    for hx, hy, d in HOLES:  # each hole within its bounding box
+        cols = np.flatnonzero(np.abs(xs - hx) <= d / 2 + step)
+        rows = np.flatnonzero(np.abs(ys - hy) <= d / 2 + step)
+        box = np.ix_(rows, cols)
+        on[box] &= (ys[rows, None] - hy) ** 2 + (xs[None, cols] - hx) ** 2 >= (d / 2) ** 2
+    return on, pad
+
+
+@functools.cache
+def _disc(radius: float, step: float):
     g = np.arange(-radius + step / 2, radius, step)
     x, y = np.meshgrid(g, g)
-    inside = x * x + y * y < radius * radius
-    px, py = x[inside] + center_xy[0], y[inside] + center_xy[1]
-    on = (px >= 0) & (px <= 300) & (py >= 0) & (py <= 200)
-    for hx, hy, d in HOLES:
-        on &= (px - hx) ** 2 + (py - hy) ** 2 >= (d / 2) ** 2
-    return on.mean()
+    return g, x * x + y * y < radius * radius
+
+
+def _on_material_fraction(center_xy, radius, step=0.05):
+    """Fraction of a disc that lies on the 300 x 200 benchmark plate (fine sampling).
+
+    The disc's samples (a *step* grid centred on it) are points of the plate's lattice
+    where its centre and radius are multiples of *step* (every pixel centre here).
+    """
+    g, inside = _disc(radius, step)
+    on, pad = _material_lattice(step, radius + 1.0)
+    col, row = ((np.asarray(center_xy[:2], float) + g[0]) / step - 0.5 + pad)
+    k = np.round([col, row]).astype(int)
+    assert np.allclose([col, row], k, atol=1e-6), center_xy  # on the lattice
+    window = on[k[1] : k[1] + len(g), k[0] : k[0] + len(g)]
+    assert window.shape == inside.shape, center_xy  # within the lattice's margin
+    return np.count_nonzero(window & inside) / np.count_nonzero(inside)
 
 
 @pytest.mark.parametrize("pixel", [1.0, 0.5])

@@ -194,7 +194,9 @@ def test_the_body_limits_the_tolerance():
 
 def test_switchable_pads_keep_the_pads_they_switched_on(holed_plate):
     """cups_4: the offset under which every cup that is on at the grasp stays on, brute
-    force over every pixel of the view."""
+    force over every pixel of the view that can decide it: those out to two pixels beyond
+    the grasp's tolerance (if it is right, the nearest bad pixel is among them; if none
+    is, the tolerance is wrong)."""
     gripper = load_gripper(ROOT / "samples/grippers/cups_4.toml")
     settings = Settings(angle_step_deg=45.0)
     result = generate_grasps(holed_plate, gripper, settings)
@@ -204,22 +206,22 @@ def test_switchable_pads_keep_the_pads_they_switched_on(holed_plate):
     grasps = [g for g in result.selected.grasps if g.view == "+z"]
     partial = [g for g in grasps if not all(g.pads_on)]
     assert partial  # grasps with some cups off are among the checked ones
-    cache = {}
     for g in partial[:6] + grasps[:6]:
         a = plan.angles_deg.index(g.angle_deg)
-        if a not in cache:
-            counts = pad_overlaps_at(
-                view.mask, plan.pad_footprints[a], rows=rows, cols=cols,
-                height_mm=view.height_mm, tolerance_mm=gripper.compliance_mm,
-            )
-            cache[a] = counts >= gripper.pad_min_overlap * plan.pad_pixels[a] - 1e-9
-        meets = cache[a]
+        r, c = g.pixel
+        reach2 = (g.tolerance_mm / 1.0 + 2.0) ** 2  # squared, in 1 mm pixels
+        near = (rows - r) ** 2 + (cols - c) ** 2 <= reach2
+        counts = pad_overlaps_at(
+            view.mask, plan.pad_footprints[a], rows=rows[near], cols=cols[near],
+            height_mm=view.height_mm, tolerance_mm=gripper.compliance_mm,
+        )
+        meets = counts >= gripper.pad_min_overlap * plan.pad_pixels[a] - 1e-9
         on = np.asarray(g.pads_on)
         good = np.zeros(view.shape, bool)
-        good[rows, cols] = meets[:, on].all(axis=1)
-        r, c = g.pixel
+        good[rows[near], cols[near]] = meets[:, on].all(axis=1)
         bad_r, bad_c = np.nonzero(np.pad(~good, 1, constant_values=True))
-        d = np.sqrt((bad_r - 1 - r) ** 2 + (bad_c - 1 - c) ** 2).min()
+        d2 = ((bad_r - 1 - r) ** 2 + (bad_c - 1 - c) ** 2).astype(float)
+        d = np.sqrt(d2[d2 <= reach2].min(initial=np.inf))  # every pixel within is decided
         assert g.tolerance_mm == pytest.approx(max(d - 1, 0.0), abs=1e-5)
 
 
