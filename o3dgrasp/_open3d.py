@@ -5,13 +5,21 @@ system library is absent, the copy shipped by the ``libusb-package`` wheel is lo
 first (its SONAME is ``libusb-1.0.so.0``), so installing o3dgrasp needs no root.
 Open3D is imported only here, and only when geometry is actually processed, so that
 ``o3dgrasp --help`` stays instant.
+
+``import open3d`` also imports its Plotly viewer (``open3d.visualization.draw_plotly``),
+which imports Plotly and Dash: 0.4 s of the 1 s that importing Open3D takes, paid by
+every ``grasp``, ``pick`` and batch worker, for functions o3dgrasp never calls.  A
+stand-in module is registered under that name first; its three functions load the real
+module on their first call, so ``open3d.visualization.draw_plotly(...)`` still works.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import importlib.util
 import os
+import sys
 import tempfile
 from collections.abc import Iterator
 from functools import cache
@@ -34,10 +42,51 @@ def import_open3d() -> ModuleType:
                 "(apt-get install libusb-1.0-0) or `pip install libusb-package`"
             ) from exc
         ctypes.CDLL(str(libusb_package.get_library_path()), mode=ctypes.RTLD_GLOBAL)
+    _defer_plotly_viewer()
     import open3d
 
     open3d.utility.set_verbosity_level(open3d.utility.VerbosityLevel.Error)
     return open3d
+
+
+_PLOTLY_VIEWER = "open3d.visualization.draw_plotly"
+_PLOTLY_FUNCTIONS = ("get_plotly_fig", "draw_plotly", "draw_plotly_server")
+
+
+def _defer_plotly_viewer() -> None:
+    """Register a stand-in for Open3D's Plotly viewer that loads it on first use."""
+    if "open3d" in sys.modules or _PLOTLY_VIEWER in sys.modules:
+        return
+    spec = importlib.util.find_spec("open3d")
+    if spec is None or spec.origin is None:
+        return  # not installed: `import open3d` gives the usual error
+    path = os.path.join(os.path.dirname(spec.origin), "visualization", "draw_plotly.py")
+    if not os.path.isfile(path):
+        return  # another Open3D layout: import it as it is
+    stand_in = ModuleType(_PLOTLY_VIEWER, "Open3D's Plotly viewer, loaded on first use.")
+    stand_in.__file__ = path
+    loaded: list[ModuleType] = []
+
+    def real() -> ModuleType:
+        if not loaded:
+            real_spec = importlib.util.spec_from_file_location(_PLOTLY_VIEWER, path)
+            module = importlib.util.module_from_spec(real_spec)
+            real_spec.loader.exec_module(module)
+            sys.modules[_PLOTLY_VIEWER] = module
+            loaded.append(module)
+        return loaded[0]
+
+    def deferred(name: str):
+        def call(*args, **kwargs):
+            return getattr(real(), name)(*args, **kwargs)
+
+        call.__name__ = call.__qualname__ = name
+        call.__doc__ = f"Open3D's ``{name}``: loads Plotly and Dash on the first call."
+        return call
+
+    for name in _PLOTLY_FUNCTIONS:
+        setattr(stand_in, name, deferred(name))
+    sys.modules[_PLOTLY_VIEWER] = stand_in
 
 
 @contextlib.contextmanager

@@ -207,7 +207,7 @@ def _batch(cat: Path, out: Path, *extra: str) -> list[str]:
 def test_a_bad_scheduler_address_is_refused_at_once_and_nothing_is_written(
     tmp_path, capsys, dask_cluster, doomed_cluster
 ):
-    # (The clusters are not used here: they start while this test waits on the HTTP server.)
+    # (The clusters are not used here: they start while this test waits on the servers.)
     cat = tmp_path / "parts"
     _plate(cat / "a.stl")
     out = tmp_path / "out"
@@ -216,9 +216,13 @@ def test_a_bad_scheduler_address_is_refused_at_once_and_nothing_is_written(
              "--scheduler", f"tcp://127.0.0.1:{closed}", "no Dask scheduler answers",
              "connection refused")  # fmt: skip
     with _http_server() as port:  # Dask's client would wait ~10 min for it
-        _refusal(capsys, _batch(cat, out, "--scheduler", f"127.0.0.1:{port}"),
+        _refusal(capsys, _batch(cat, out, "--scheduler", f"127.0.0.1:{port}",
+                                "--scheduler-timeout", "1.5"),
                  f"--scheduler 127.0.0.1:{port}", "not a Dask scheduler",
-                 "sent nothing")  # fmt: skip
+                 "sent nothing in 1.5 s")  # fmt: skip
+    _refusal(capsys, _batch(cat, out, "--scheduler", f"127.0.0.1:{closed}",
+                            "--scheduler-timeout", "0"),
+             "`--scheduler-timeout` must be finite and > 0, got 0.0")  # fmt: skip
     with _banner_server(b"SSH-2.0-OpenSSH_9.6\r\n") as port:  # Dask: MemoryError
         _refusal(capsys, _batch(cat, out, "--scheduler", f"tcp://127.0.0.1:{port}"),
                  f"--scheduler tcp://127.0.0.1:{port}", "not a Dask scheduler",

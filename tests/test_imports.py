@@ -48,3 +48,22 @@ def test_an_earcut_builder_without_earcut_names_the_install_command(monkeypatch)
         shapes.plate_with_holes()
     _, triangles = shapes.box((1.0, 2.0, 3.0))  # a box needs no triangulation
     assert triangles.shape == (12, 3)
+
+
+_OPEN3D_VIEWER = """
+import sys
+from o3dgrasp._open3d import import_open3d
+o3d = import_open3d()
+print("dash" in sys.modules, "plotly" in sys.modules)
+cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]))
+figure = o3d.visualization.get_plotly_fig([cloud])
+print(type(figure).__module__.split(".")[0], [float(x) for x in figure.data[0].x])
+"""
+
+
+def test_open3d_loads_its_plotly_viewer_only_when_it_is_called():
+    done = subprocess.run(
+        [sys.executable, "-c", _OPEN3D_VIEWER], check=False, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["False False", "plotly [0.0, 1.0]"]

@@ -134,6 +134,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "the cluster's own",
     )
     run.add_argument(
+        "--scheduler-timeout",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="how long --scheduler may take to answer before the run is refused (default 10)",
+    )
+    run.add_argument(
         "--retries",
         type=int,
         default=2,
@@ -237,11 +244,13 @@ def run_batch(args: argparse.Namespace) -> int:
             memory_limit=args.memory_limit,
             scheduler=args.scheduler,
             retries=args.retries,
+            timeout_s=args.scheduler_timeout,
         )
     except InvalidInputError as exc:  # in the words the user typed
         text = str(exc)
         for name in ("workers", "memory_limit", "retries"):
             text = text.replace(f"`{name}`", f"`--{name.replace('_', '-')}`")
+        text = text.replace("`timeout_s`", "`--scheduler-timeout`")
         raise InvalidInputError(text) from None
     require_matplotlib()  # the index pictures
     wanted = ("json", *(("report",) if args.report else ()), *(("rrd",) if args.rrd else ()))
