@@ -227,6 +227,18 @@ class RangeImage:
         flat = np.clip(rows + 1, 0, h + 1) * (w + 2) + np.clip(cols + 1, 0, w + 1)
         return self._framed[flat]
 
+    def lookup(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each point's pixel (flat index ``row * W + col``, -1 outside the image), the
+        depth the scan has there (NaN: nothing) and the point's own depth."""
+        c, r, d = self._fractional(points_mm)
+        h, w = self.shape
+        ok = np.isfinite(c) & np.isfinite(r)
+        rows = np.where(ok, np.floor(np.nan_to_num(r)), -1).astype(np.int64)
+        cols = np.where(ok, np.floor(np.nan_to_num(c)), -1).astype(np.int64)
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        flat = np.where(inside, rows * w + cols, -1)
+        return flat, self._gather(rows, cols), d
+
     def behind(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
         """Which points lie more than *margin_mm* behind the first surface at their pixel."""
         c, r, d = self._fractional(points_mm)

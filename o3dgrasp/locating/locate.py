@@ -1,0 +1,303 @@
+"""Find every instance of the given parts in a bin's scan (see docs/locating.md).
+
+The regions of the scan (:mod:`.scene`) are taken largest first.  For each, every face of
+every part that could be that region (no smaller than it, wide enough) gives its best
+distinct poses (:mod:`.search`); each pose is checked against the scan (:mod:`.verify`)
+and the best one is accepted when
+
+- its fitness is at least ``--min-fitness`` and it hides almost nothing the sensor sees
+  behind it;
+- it is unique: no other pose of a part, that is not the same placement (a symmetric
+  pose puts the same surface in the same place), scores nearly as well.  A part mostly
+  covered, whose visible patch fits in many places, is not reported.
+
+The pixels an accepted instance explains are taken out; what is left of a region larger
+than the smallest region is looked at again (two parts side by side in one plane).
+Regions that no instance explains are reported as such.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+
+from ..results.locating import (
+    LocatedInstance,
+    LocatePart,
+    LocateResult,
+    LocateSettings,
+    ScanRegion,
+)
+from ..results.picking import BinGeometry
+from .model import PartModel, build_model
+from .scene import (
+    MAX_PLANE_RMS_MM,
+    MIN_REGION_MM2,
+    Region,
+    ScanScene,
+    fit_plane,
+    plane_area,
+    read_scene,
+)
+from .search import COARSE_MM, face_hypotheses, refine, region_frame
+from .verify import MAX_THROUGH, check_pose, explained_pixels
+
+__all__ = ["locate_parts"]
+
+_log = logging.getLogger(__name__)
+
+#: A second pose of a region that scores this share of the best makes it ambiguous.
+AMBIGUOUS_SHARE = 0.9
+#: Two poses whose posed surfaces are within this of each other are the same placement, mm.
+SAME_PLACEMENT_MM = 2.0
+#: A region already explained to this share is not looked at again.
+EXPLAINED_SHARE = 0.5
+#: Samples used to rank poses (every k-th, so that about this many remain).
+RANKING_SAMPLES = 5000
+#: How many distinct placements of a region are aligned finely and checked in full.
+REFINED = 3
+#: A region smaller than this share of a face is not matched to it (too little shows to
+#: fix a pose; such a part is found from a larger region or not at all).
+MIN_FACE_SHOWN = 0.15
+#: The accepted pose must confirm at least this share of the region's pixels.
+MIN_REGION_EXPLAINED = 0.7
+
+
+def locate_parts(
+    scan_mm: np.ndarray,
+    parts: list[LocatePart],
+    *,
+    settings: LocateSettings | None = None,
+    bin_geometry: BinGeometry | None = None,
+    scan_path: str = "",
+    units: str = "mm",
+) -> LocateResult:
+    """Locate every instance of *parts* in the scan (world frame, mm)."""
+    settings = settings or LocateSettings()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    models = [build_model(p.name, p.part) for p in parts]
+    groups = [_symmetries(m) for m in models]
+    timings["model"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    scene = read_scene(scan_mm, settings, bin_geometry)
+    timings["scene"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    up = np.asarray(settings.up, np.float64)
+    up = up / np.linalg.norm(up)
+    found, explained = _search(scene, models, settings, up)
+    timings["search"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    instances = []
+    counts: dict[int, int] = {}
+    point_pixel = scene.point_pixel
+    labels = np.full(len(scan_mm), -1, np.int64)
+    labels[(point_pixel >= 0) & scene.bin_mask[np.maximum(point_pixel, 0)]] = -2
+    owner = np.full(scene.valid.size, -1, np.int64)
+    for k, (mi, pose, check, pixels) in enumerate(found):
+        owner[pixels] = k
+    for k, (mi, pose, check, pixels) in enumerate(found):
+        counts[mi] = counts.get(mi, 0) + 1
+        member, others = _class_member(pose, groups[mi], up)
+        mine = (point_pixel >= 0) & (owner[np.maximum(point_pixel, 0)] == k)
+        labels[mine] = k
+        rmse = _rmse(models[mi], pose, scan_mm[mine & np.isin(point_pixel, check.seen_pixels)],
+                     3.0 * settings.tolerance_mm)  # fmt: skip
+        instances.append(
+            LocatedInstance(
+                id=f"{parts[mi].name}_{counts[mi]}",
+                part_index=mi,
+                world_from_object=member,
+                symmetric_to=others,
+                fitness=check.fitness,
+                rmse_mm=rmse,
+                visible_fraction=check.visible_fraction,
+                pixels=pixels,
+            )
+        )
+    unexplained = _unexplained(scene, explained)
+    timings["report"] = time.perf_counter() - t0
+    return LocateResult(
+        scan_path, scan_mm, units, tuple(parts), tuple(instances), unexplained, labels,
+        scene.image.pixel_mm, settings, timings,
+    )  # fmt: skip
+
+
+def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings, up):
+    explained = np.zeros(scene.valid.size, bool)
+    queue: list[Region] = list(scene.regions)
+    found = []
+    k = 0
+    while k < len(queue):
+        region = queue[k]
+        k += 1
+        left = region.pixels[~explained[region.pixels]]
+        if len(left) < (1.0 - EXPLAINED_SHARE) * len(region.pixels):
+            continue
+        if len(left) < len(region.pixels):
+            centre, normal, rms = fit_plane(scene.points[left])
+            area = plane_area(scene.image, left, scene.points[left], normal)
+            if area < MIN_REGION_MM2:
+                continue
+            region = Region(left, centre, normal, rms, area)
+        if region.rms_mm > MAX_PLANE_RMS_MM:
+            continue
+        best = _best_pose(scene, region, models, settings, up, explained)
+        if best is None:
+            continue
+        mi, pose, check = best
+        pixels = explained_pixels(scene, models[mi], pose, tolerance_mm=settings.tolerance_mm)
+        pixels = pixels[~explained[pixels]]
+        explained[pixels] = True
+        found.append((mi, pose, check, pixels))
+        rest = region.pixels[~explained[region.pixels]]
+        if len(rest) and len(rest) < len(region.pixels):
+            area = plane_area(scene.image, rest, scene.points[rest], region.normal)
+            if area >= MIN_REGION_MM2:
+                queue.append(Region(rest, region.centre_mm, region.normal, region.rms_mm, area))
+    return found, explained
+
+
+def _best_pose(scene, region: Region, models, settings: LocateSettings, up, explained):
+    margin = max(f.radius_mm for m in models for f in m.faces) + COARSE_MM
+    frame = region_frame(scene, region, region.pixels, settings.step_mm, margin_mm=margin)
+    extent = _diameter(frame.points_2d)
+    candidates = []
+    for mi, model in enumerate(models):
+        for fi, face in enumerate(model.faces):
+            if region.area_mm2 > 1.1 * face.area_mm2 + 4 * COARSE_MM**2:
+                continue
+            if region.area_mm2 < MIN_FACE_SHOWN * face.area_mm2:
+                continue
+            if extent > 2.0 * face.radius_mm + 2 * COARSE_MM:
+                continue
+            candidates += face_hypotheses(frame, face, model_index=mi, face_index=fi)
+    if not candidates:
+        return None
+    tol = settings.tolerance_mm
+
+    def rank(hs, *, stride_samples):
+        out = []
+        for h in hs:
+            model = models[h.model_index]
+            stride = max(1, len(model.samples_mm) // stride_samples) if stride_samples else 1
+            c = check_pose(scene, model, h.world_from_object, tolerance_mm=tol, up=up,
+                           stride=stride)  # fmt: skip
+            out.append((c.score, h, c))
+        out.sort(key=lambda r: -r[0])
+        return out
+
+    ranked = rank(candidates, stride_samples=RANKING_SAMPLES)
+    # The best few distinct placements, aligned on the scan's points and checked in full.
+    kept = []
+    for score, h, _ in ranked:
+        if score <= 0 or len(kept) >= REFINED:
+            break
+        if any(_same_placement(models, h, k) for k in kept):
+            continue
+        kept.append(h)
+    if not kept:
+        return None
+    refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
+    final = rank(refined, stride_samples=0)
+    top_score, top, check = final[0]
+    region_seen = np.isin(region.pixels, check.seen_pixels).mean()
+    _log.debug(
+        "region %.0f mm² at %s: %d candidates, best %s face %d score %.0f fitness %.3f "
+        "through %.3f region seen %.2f; runner-up %s",
+        region.area_mm2, np.round(region.centre_mm, 1).tolist(), len(candidates),
+        models[top.model_index].name, top.face_index, top_score, check.fitness, check.through,
+        region_seen, [(models[h.model_index].name, round(sc)) for sc, h, _ in final[1:3]],
+    )  # fmt: skip
+    if (
+        top_score <= 0
+        or check.fitness < settings.min_fitness
+        or check.through > MAX_THROUGH
+        or region_seen < MIN_REGION_EXPLAINED
+    ):
+        return None
+    # Most of what it confirms must be new: not a part already found.
+    if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
+        return None
+    for score, h, _ in final[1:]:
+        if score >= AMBIGUOUS_SHARE * top_score and not _same_placement(models, top, h):
+            return None
+    return top.model_index, top.world_from_object, check
+
+
+def _diameter(points_2d: np.ndarray) -> float:
+    """The largest distance between two of the points (over their convex hull), mm."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(points_2d) < 3:
+        return 0.0
+    try:
+        hull = points_2d[ConvexHull(points_2d).vertices]
+    except QhullError:
+        hull = points_2d
+    d = hull[:, None, :] - hull[None, :, :]
+    return float(np.sqrt((d * d).sum(axis=2).max()))
+
+
+def _same_placement(models, a, b) -> bool:
+    if a.model_index != b.model_index:
+        return False
+    model = models[a.model_index]
+    s = model.samples_mm[:: max(1, len(model.samples_mm) // 400)]
+    moved = s @ b.world_from_object[:3, :3].T + b.world_from_object[:3, 3]
+    inv = np.linalg.inv(a.world_from_object)
+    local = moved @ inv[:3, :3].T + inv[:3, 3]
+    return float(model.distance_mm(local).max()) <= SAME_PLACEMENT_MM
+
+
+def _symmetries(model: PartModel) -> np.ndarray:
+    from .symmetry import symmetry_group
+
+    return symmetry_group(model.part.vertices_mm, model.part.triangles).motions
+
+
+def _class_member(pose: np.ndarray, motions: np.ndarray, up: np.ndarray):
+    """The deterministic member of the pose's symmetry class, and the others in order."""
+    poses = pose[None] @ motions
+    height = poses[:, :3, 2] @ up
+    trace = np.trace(poses[:, :3, :3], axis1=1, axis2=2)
+    angle = np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0))
+    order = np.lexsort((np.arange(len(poses)), np.round(angle, 9), -np.round(height, 9)))
+    clean = np.array([_rigid(p) for p in poses[order]])
+    return clean[0], clean[1:]
+
+
+def _rigid(m: np.ndarray) -> np.ndarray:
+    """*m* with its rotation made orthonormal (SVD) and its last row exactly 0 0 0 1."""
+    u, _, vt = np.linalg.svd(m[:3, :3])
+    r = u @ vt
+    if np.linalg.det(r) < 0:
+        u[:, -1] *= -1
+        r = u @ vt
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = r, m[:3, 3]
+    return out
+
+
+def _rmse(model: PartModel, pose: np.ndarray, points: np.ndarray, within_mm: float) -> float:
+    """RMS distance to the posed part of the scan points that confirm it (within reach of
+    its surface, in the pixels where it is seen)."""
+    inv = np.linalg.inv(pose)
+    d = model.distance_mm(points @ inv[:3, :3].T + inv[:3, 3])
+    d = d[d <= within_mm]
+    return float(math.sqrt(np.mean(d * d))) if len(d) else 0.0
+
+
+def _unexplained(scene: ScanScene, explained: np.ndarray) -> tuple[ScanRegion, ...]:
+    out = []
+    for r in scene.regions:
+        left = r.pixels[~explained[r.pixels]]
+        area = float(scene.pixel_area[left].sum())
+        if area < MIN_REGION_MM2 or len(left) < 0.5 * len(r.pixels):
+            continue
+        centre, normal, _ = fit_plane(scene.points[left])
+        out.append(ScanRegion(centre, area, normal, left))
+    return tuple(out)

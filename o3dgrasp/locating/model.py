@@ -1,0 +1,199 @@
+"""What identifies a flat part, modelled once per run: its planar faces and its surface.
+
+A **face** is a set of coplanar triangles of the mesh (same unit normal within 1e-3, same
+offset within 0.02 mm) covering at least :data:`MIN_FACE_SHARE` of the largest one; a
+plate has two (top and bottom), an L-bracket four.  Each face keeps a right-handed frame
+``(u, v, n)`` with ``n`` its outward normal, its outline (the edges of its triangles
+used once, sampled every :data:`OUTLINE_STEP_MM`) and its triangles in that frame for
+rasterising.  Seen from outside (from the sensor), a face's ``(u, v)`` coordinates are
+the ones the scan shows, so a part lying upside down shows its bottom face, with no
+mirroring to undo.
+
+The **surface samples** (about one per :data:`SAMPLE_AREA_MM2`, spread by area,
+deterministic) with their normals are what a pose is verified with.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._open3d import import_open3d
+from ..part import Part
+
+__all__ = ["Face", "PartModel", "build_model"]
+
+#: A face must cover at least this share of the part's largest face.
+MIN_FACE_SHARE = 0.2
+#: ... and at least this area, mm².
+MIN_FACE_AREA_MM2 = 150.0
+#: At most this many faces per part (the largest).
+MAX_FACES = 8
+#: Outline samples are this far apart, mm.
+OUTLINE_STEP_MM = 0.25
+#: One surface sample per this much area, mm².
+SAMPLE_AREA_MM2 = 3.0
+
+
+@dataclass(frozen=True, slots=True)
+class Face:
+    """One planar face: frame, outline and triangles (object frame, mm)."""
+
+    origin_mm: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    normal: np.ndarray
+    area_mm2: float
+    radius_mm: float
+    outline_uv: np.ndarray
+    triangles_uv: np.ndarray
+    _masks: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def frame(self) -> np.ndarray:
+        """``object_from_face``: 4 x 4 with columns u, v, n and the origin."""
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = self.u, self.v, self.normal, self.origin_mm
+        return m
+
+    def mask(self, cell_mm: float, size: int) -> np.ndarray:
+        """The face's material on a ``size x size`` grid of *cell_mm* cells, the origin at the
+        centre of cell ``(size // 2, size // 2)``; row ~ v, column ~ u; the share of each
+        cell covered (4 x 4 samples per cell), float32."""
+        key = (round(cell_mm, 9), size)
+        if key not in self._masks:
+            self._masks[key] = _raster(self.triangles_uv, cell_mm, size)
+        return self._masks[key]
+
+
+@dataclass(frozen=True, slots=True)
+class PartModel:
+    """A part as ``locate`` looks for it."""
+
+    name: str
+    part: Part
+    faces: tuple[Face, ...]
+    samples_mm: np.ndarray
+    sample_normals: np.ndarray
+    sample_area_mm2: float
+    extent_mm: float
+    scene: object = field(repr=False, compare=False)
+
+    def distance_mm(self, points_object_mm: np.ndarray) -> np.ndarray:
+        """Distance of object-frame points to the part's surface."""
+        o3d = import_open3d()
+        q = o3d.core.Tensor(np.ascontiguousarray(points_object_mm, np.float32))
+        return self.scene.compute_distance(q).numpy().astype(np.float64)
+
+
+def build_model(name: str, part: Part) -> PartModel:
+    """The faces and surface samples of *part* (see the module docstring)."""
+    o3d = import_open3d()
+    v, t = part.vertices_mm, part.triangles
+    tri = v[t]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    double = np.linalg.norm(cross, axis=1)
+    area = 0.5 * double
+    normal = cross / np.maximum(double, 1e-300)[:, None]
+    faces = _faces(v, t, normal, area)
+    samples, normals = _surface_samples(tri, normal, area)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(v.astype(np.float32), t.astype(np.uint32))
+    extent = float(np.linalg.norm(np.ptp(v, axis=0)))
+    total = float(area.sum())
+    return PartModel(
+        name, part, faces, samples, normals, total / max(len(samples), 1), extent, scene
+    )
+
+
+def _faces(v, t, normal, area) -> tuple[Face, ...]:
+    centroid = v[t].mean(axis=1)
+    offset = np.einsum("ij,ij->i", normal, centroid)
+    key = np.concatenate(
+        [np.round(normal * 1000.0), np.round(offset / 0.02)[:, None]], axis=1
+    ).astype(np.int64)
+    groups, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    totals = np.bincount(inverse, weights=area, minlength=len(groups))
+    largest = float(totals.max())
+    keep = np.flatnonzero(totals >= max(MIN_FACE_SHARE * largest, MIN_FACE_AREA_MM2))
+    keep = keep[np.lexsort((np.arange(len(keep)), -totals[keep]))][:MAX_FACES]
+    out = []
+    for g in keep:
+        members = np.flatnonzero(inverse == g)
+        w = area[members]
+        n = normal[members].T @ w
+        n /= np.linalg.norm(n)
+        origin = (centroid[members] * w[:, None]).sum(axis=0) / w.sum()
+        u = _in_plane_axis(n)
+        vv = np.cross(n, u)
+        axes = np.stack([u, vv], axis=1)
+        tri_uv = (v[t[members]] - origin) @ axes
+        edges = np.sort(np.concatenate([t[members][:, [0, 1]], t[members][:, [1, 2]],
+                                        t[members][:, [2, 0]]]), axis=1)  # fmt: skip
+        unique, counts = np.unique(edges, axis=0, return_counts=True)
+        border = unique[counts == 1]
+        outline = _sample_segments((v[border[:, 0]] - origin) @ axes,
+                                   (v[border[:, 1]] - origin) @ axes)  # fmt: skip
+        radius = float(np.linalg.norm(tri_uv.reshape(-1, 2), axis=1).max())
+        out.append(Face(origin, u, vv, n, float(w.sum()), radius, outline, tri_uv))
+    return tuple(out)
+
+
+def _in_plane_axis(n: np.ndarray) -> np.ndarray:
+    """A deterministic unit axis perpendicular to *n* (object x made perpendicular, else y)."""
+    helper = np.eye(3)[0] if abs(n[0]) < 0.9 else np.eye(3)[1]
+    u = helper - (helper @ n) * n
+    return u / np.linalg.norm(u)
+
+
+def _sample_segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Points every :data:`OUTLINE_STEP_MM` along the segments ``a[i] -> b[i]`` (2-D)."""
+    length = np.linalg.norm(b - a, axis=1)
+    count = np.maximum(np.ceil(length / OUTLINE_STEP_MM).astype(np.int64), 1)
+    which = np.repeat(np.arange(len(a)), count)
+    first = np.cumsum(count) - count
+    k = np.arange(int(count.sum())) - np.repeat(first, count)
+    f = (k + 0.5) / count[which]
+    return a[which] + f[:, None] * (b[which] - a[which])
+
+
+def _surface_samples(tri, normal, area) -> tuple[np.ndarray, np.ndarray]:
+    """Points spread by area (a stratified, deterministic pattern per triangle)."""
+    count = np.maximum(np.round(area / SAMPLE_AREA_MM2).astype(np.int64), 0)
+    count[area > 0.25 * SAMPLE_AREA_MM2] = np.maximum(count[area > 0.25 * SAMPLE_AREA_MM2], 1)
+    which = np.repeat(np.arange(len(tri)), count)
+    first = np.cumsum(count) - count
+    k = np.arange(int(count.sum())) - np.repeat(first, count)
+    # A low-discrepancy pattern in the unit square (golden-ratio lattice), folded into the
+    # triangle: even, and the same for the same mesh.
+    n = count[which].astype(np.float64)
+    a = (k + 0.5) / n
+    b = np.mod(k * 0.6180339887498949 + 0.5 / n, 1.0)
+    flip = a + b > 1
+    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+    t = tri[which]
+    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+    return points, normal[which]
+
+
+def _raster(tri_uv: np.ndarray, cell_mm: float, size: int) -> np.ndarray:
+    """Coverage of a ``size x size`` grid by the triangles (4 x 4 point samples per cell)."""
+    import cv2
+
+    sub = 4
+    fine = np.zeros((size * sub, size * sub), np.uint8)
+    scale = sub / cell_mm
+    centre = (size // 2 + 0.5) * sub  # the origin in fine pixel units
+    shift = 4
+    pts = np.round((tri_uv * scale + centre - 0.5) * (1 << shift)).astype(np.int32)
+    cv2.fillPoly(fine, list(pts), 1, lineType=cv2.LINE_8, shift=shift)
+    coarse = fine.reshape(size, sub, size, sub).sum(axis=(1, 3)).astype(np.float32)
+    return coarse / (sub * sub)
+
+
+def face_cell(face: Face, cell_mm: float) -> int:
+    """The grid size (odd) that holds the face at any turn."""
+    return 2 * math.ceil(face.radius_mm / cell_mm + 1.5) + 1

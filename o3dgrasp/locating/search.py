@@ -1,0 +1,393 @@
+"""Pose hypotheses: a scan region's plane matched to a part's face, aligned in 2-D.
+
+For a region (a plane, its pixels) and a face of a part:
+
+1. **Rasters in the region's plane** (cells of :data:`COARSE_MM`): ``seen`` where the
+   region is, ``through`` where the sensor sees past the plane (a point more than a step
+   beyond it, along its ray): material there would hide that point.
+2. **Coarse search**: the face's material, turned every :data:`ANGLE_STEP_DEG`, is
+   correlated with ``seen - through`` by FFT (every shift at once); the best few turns
+   and shifts, distinct, are kept.  Overlap with what is seen counts for the pose, cover
+   where the scan sees through counts against it, and the part may lie under anything
+   nearer (it is neutral), so a partly covered part is found by what shows of it.
+3. **Edge alignment**: the region's border pixels that step *down* (to the floor, a part
+   below, through a hole) are the part's real outline there.  They are aligned with the
+   face's outline by a 2-D ICP (nearest outline point, rigid Procrustes, a shrinking
+   search radius), to a fraction of a pixel; borders into something nearer (a part
+   covering this one) or into no data are not outline and are left out.
+4. The pose: the face's frame onto the region's plane (its normal towards the sensor) at
+   the aligned turn and shift.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+
+from .model import Face, face_cell
+from .scene import Region, ScanScene, neighbour_slices
+
+__all__ = ["Hypothesis", "RegionFrame", "face_hypotheses", "refine", "region_frame"]
+
+#: The coarse search's cell, mm.
+COARSE_MM = 4.0
+#: ... and its turn step, degrees.
+ANGLE_STEP_DEG = 5.0
+#: How many distinct coarse peaks are refined per face.
+PEAKS = 4
+#: Weight of cover where the scan sees through, against overlap with what is seen.
+THROUGH_WEIGHT = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class RegionFrame:
+    """A region's plane with in-plane axes, its points and outline edges in 2-D (mm)."""
+
+    centre_mm: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
+    normal: np.ndarray
+    points_2d: np.ndarray
+    edges_2d: np.ndarray
+    through_2d: np.ndarray
+    raw_on_2d: np.ndarray
+    raw_through_2d: np.ndarray
+
+    def world_from_plane(self) -> np.ndarray:
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = self.b1, self.b2, self.normal, self.centre_mm
+        return m
+
+
+@dataclass(frozen=True, slots=True)
+class Hypothesis:
+    """A candidate pose of a part, from one of its faces."""
+
+    model_index: int
+    face_index: int
+    world_from_object: np.ndarray
+    theta: float
+    shift: np.ndarray
+
+
+def region_frame(
+    scene: ScanScene, region: Region, pixels: np.ndarray, step_mm: float, *, margin_mm: float
+) -> RegionFrame:
+    """The region's plane frame and its 2-D rasters' inputs (see the module docstring)."""
+    view = scene.view
+    centre, normal = region.centre_mm, region.normal
+    towards = -view.directions(centre[None])[0]
+    if normal @ towards < 0:
+        normal = -normal
+    helper = np.eye(3)[0] if abs(normal[0]) < 0.9 else np.eye(3)[1]
+    b1 = helper - (helper @ normal) * normal
+    b1 /= np.linalg.norm(b1)
+    b2 = np.cross(normal, b1)
+    axes = np.stack([b1, b2], axis=1)
+    pts = scene.points[pixels]
+    points_2d = (pts - centre) @ axes
+    edges = _down_edges(scene, pixels, centre, normal, step_mm)
+    on_plane = _on_plane(scene, edges, centre, normal) if len(edges) else np.zeros((0, 3))
+    edges_2d = (on_plane[np.isfinite(on_plane[:, 0])] - centre) @ axes
+    # Where the sensor sees past the plane: every valid pixel more than a step beyond it.
+    height = (scene.points - centre) @ normal
+    with np.errstate(invalid="ignore"):
+        far = np.flatnonzero(scene.valid & (height < -step_mm))
+    hit = _ray_plane(scene, scene.points[far], centre, normal)
+    through_2d = (hit[np.isfinite(hit[:, 0])] - centre) @ axes
+    # The scan's own points, for aligning the outline finer than a pixel: those on the
+    # plane in the region's pixels, and those beyond it seen near the region.
+    inside = np.zeros(scene.valid.size, bool)
+    inside[pixels] = True
+    pp = scene.point_pixel
+    raw_h = (scene.scan_mm - centre) @ normal
+    on = (pp >= 0) & inside[np.maximum(pp, 0)] & (np.abs(raw_h) <= 0.5 * step_mm)
+    raw_on = (scene.scan_mm[on] - centre) @ axes
+    lo = points_2d.min(axis=0) - margin_mm
+    hi = points_2d.max(axis=0) + margin_mm
+    beyond = np.flatnonzero(raw_h < -step_mm)
+    cross = _ray_plane(scene, scene.scan_mm[beyond], centre, normal)
+    raw_through = (cross[np.isfinite(cross[:, 0])] - centre) @ axes
+    raw_through = raw_through[np.all((raw_through >= lo) & (raw_through <= hi), axis=1)]
+    return RegionFrame(centre, b1, b2, normal, points_2d, edges_2d, through_2d, raw_on,
+                       raw_through)  # fmt: skip
+
+
+def _down_edges(scene: ScanScene, pixels, centre, normal, step_mm: float) -> np.ndarray:
+    """Image coordinates (mm, ``(K, 2)``) of the midpoints between the region's pixels and
+    their neighbours more than a step beyond its plane."""
+    h, w = scene.shape
+    inside = np.zeros(h * w, bool)
+    inside[pixels] = True
+    inside = inside.reshape(h, w)
+    height = ((scene.points - centre) @ normal).reshape(h, w)
+    rc = []
+    for dr, dc in ((0, 1), (1, 0)):
+        for sign in (1, -1):
+            if sign > 0:
+                a, b = neighbour_slices(h, w, dr, dc)
+            else:
+                b, a = neighbour_slices(h, w, dr, dc)
+            with np.errstate(invalid="ignore"):
+                m = inside[a] & ~inside[b] & (height[b] < -step_mm)
+            r, c = np.nonzero(m)
+            r = r + a[0].start
+            c = c + a[1].start
+            rc.append(np.stack([r + 0.5 + sign * dr * 0.5, c + 0.5 + sign * dc * 0.5], axis=1))
+    rc = np.concatenate(rc)
+    img = scene.image
+    return img.origin_uv + rc[:, ::-1] * img.pixel_mm
+
+
+def _on_plane(scene: ScanScene, uv: np.ndarray, centre, normal) -> np.ndarray:
+    """Where the sensor's rays through image points *uv* meet the plane."""
+    view = scene.view
+    if view.orthographic:
+        base = uv[:, :1] * view.e1 + uv[:, 1:] * view.e2 + view.reference_mm * view.axis
+        direction = np.broadcast_to(view.axis, base.shape)
+    else:
+        base = np.broadcast_to(view.position_mm, (len(uv), 3))
+        direction = uv[:, :1] * view.e1 + uv[:, 1:] * view.e2 + view.focal_mm * view.axis
+        direction = direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    return _intersect(base, direction, centre, normal)
+
+
+def _ray_plane(scene: ScanScene, points, centre, normal) -> np.ndarray:
+    """Where the sensor's rays to *points* cross the plane (NaN: along it)."""
+    d = scene.view.directions(points)
+    return _intersect(points, d, centre, normal)
+
+
+def _intersect(base, direction, centre, normal) -> np.ndarray:
+    denom = direction @ normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = ((centre - base) @ normal) / denom
+    lam = np.where(np.abs(denom) > 0.2, lam, np.nan)
+    return base + lam[:, None] * direction
+
+
+def face_hypotheses(
+    frame: RegionFrame, face: Face, *, model_index: int, face_index: int
+) -> list[Hypothesis]:
+    """The best distinct poses of *face* in the region (see the module docstring)."""
+    cell = COARSE_MM
+    size = face_cell(face, cell)
+    lo = frame.points_2d.min(axis=0) - face.radius_mm - cell
+    hi = frame.points_2d.max(axis=0) + face.radius_mm + cell
+    shape = np.ceil((hi - lo) / cell).astype(np.int64)[::-1]  # rows ~ y, cols ~ x
+    grid = _raster_points(frame.points_2d, lo, cell, shape, close=True)
+    through = _raster_points(frame.through_2d, lo, cell, shape, close=False)
+    score_grid = grid - THROUGH_WEIGHT * through * (grid == 0)
+    peaks = _coarse_peaks(score_grid, face, cell, size)
+    out = []
+    for angle, si, sj in peaks:
+        t = lo + (np.array([sj, si]) + size // 2 + 0.5) * cell
+        theta, shift = _align_edges(frame.edges_2d, face, angle, t)
+        out.append(
+            Hypothesis(model_index, face_index, _pose(frame, face.frame, theta, shift), theta,
+                       shift)  # fmt: skip
+        )
+    return out
+
+
+def refine(frame: RegionFrame, face: Face, h: Hypothesis) -> Hypothesis:
+    """*h* aligned on the scan's own points (:func:`_align_points`)."""
+    theta, shift = _align_points(frame, face, h.theta, h.shift)
+    pose = _pose(frame, face.frame, theta, shift)
+    return Hypothesis(h.model_index, h.face_index, pose, theta, shift)
+
+
+def _raster_points(points_2d, lo, cell, shape, *, close: bool) -> np.ndarray:
+    import cv2
+
+    out = np.zeros(tuple(shape), np.float32)
+    if len(points_2d):
+        ij = np.floor((points_2d - lo) / cell).astype(np.int64)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[1]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[0])
+        out[ij[ok, 1], ij[ok, 0]] = 1.0
+    if close:
+        out = cv2.morphologyEx(out, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    return out
+
+
+def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int):
+    """(angle rad, shift row, shift col) of the best distinct correlation peaks."""
+    gh, gw = score_grid.shape
+    most = math.ceil((4.0 * face.radius_mm + 4.0 * cell) / cell) + 2  # the largest grid
+    lh = scipy.fft.next_fast_len(max(gh, most) + size - 1, real=True)
+    lw = scipy.fft.next_fast_len(max(gw, most) + size - 1, real=True)
+    spectra = _face_spectra(face, cell, size, lh, lw)
+    g = scipy.fft.rfft2(score_grid, s=(lh, lw), workers=-1)
+    corr = scipy.fft.irfft2(spectra * g[None], s=(lh, lw), workers=-1)
+    # Only shifts that keep the model's centre on the grid.
+    flat = corr.reshape(len(corr), -1)
+    best = np.argmax(flat, axis=1)
+    values = flat[np.arange(len(flat)), best]
+    angles = np.arange(len(corr)) * math.radians(ANGLE_STEP_DEG)
+    order = np.argsort(-values, kind="stable")
+    picked: list[tuple[float, int, int]] = []
+    taken: list[tuple[int, int, int]] = []
+    top = float(values[order[0]]) if len(order) else 0.0
+    for k in order:
+        if len(picked) >= PEAKS or values[k] < 0.5 * top:
+            break
+        si, sj = divmod(int(best[k]), lw)
+        si = si if si < gh else si - lh
+        sj = sj if sj < gw else sj - lw
+        if any(
+            min(abs(k - k2), len(corr) - abs(k - k2)) <= 2 and abs(si - a) <= 3 and abs(sj - b) <= 3
+            for k2, a, b in taken
+        ):
+            continue
+        taken.append((int(k), si, sj))
+        picked.append((float(angles[k]), si, sj))
+    return picked
+
+
+def _face_spectra(face: Face, cell: float, size: int, lh: int, lw: int) -> np.ndarray:
+    """Conjugate spectra of the face's material turned every step (cached on the face)."""
+    key = ("spectra", round(cell, 9), size, lh, lw)
+    cached = face._masks.get(key)
+    if cached is not None:
+        return cached
+    from .model import _raster
+
+    count = round(360.0 / ANGLE_STEP_DEG)
+    masks = np.empty((count, size, size), np.float32)
+    for k in range(count):
+        a = math.radians(k * ANGLE_STEP_DEG)
+        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        masks[k] = _raster(face.triangles_uv @ rot.T, cell, size)
+    spectra = np.conj(scipy.fft.rfft2(masks, s=(lh, lw), workers=-1))
+    face._masks[key] = spectra
+    return spectra
+
+
+def _align_edges(edges_2d: np.ndarray, face: Face, angle: float, shift: np.ndarray):
+    """2-D ICP of the face's outline onto the region's down-step edges."""
+    from scipy.spatial import cKDTree
+
+    theta, t = angle, np.asarray(shift, np.float64)
+    if len(edges_2d) < 8:
+        return theta, t
+    tree = face._masks.get("tree")
+    if tree is None:
+        tree = cKDTree(face.outline_uv)
+        face._masks["tree"] = tree
+    for radius in (8.0, 6.0, 4.0, 3.0, 2.0, 2.0, 1.5, 1.5, 1.5, 1.5):
+        rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+        local = (edges_2d - t) @ rot  # region -> face coordinates
+        d, idx = tree.query(local, distance_upper_bound=radius)
+        ok = np.isfinite(d)
+        if ok.sum() < 8:
+            break
+        src = face.outline_uv[idx[ok]]  # face coordinates
+        dst = edges_2d[ok]
+        theta, t = _procrustes_2d(src, dst)
+    return theta, t
+
+
+#: The fine signed-distance field of a face: cell and margin, mm.
+_SDF_CELL_MM = 0.5
+_SDF_MARGIN_MM = 12.0
+#: The fine alignment uses at most about this many points near the outline.
+_MAX_FIT_POINTS = 4000
+
+
+def _face_sdf(face: Face):
+    """Signed distance to the face's outline on a fine grid (negative on material), its
+    gradient, and the grid's corner (face coordinates, mm); cached on the face."""
+    cached = face._masks.get("sdf")
+    if cached is not None:
+        return cached
+    import cv2
+
+    cell = _SDF_CELL_MM
+    size = 2 * math.ceil((face.radius_mm + _SDF_MARGIN_MM) / cell) + 1
+    mask = face.mask(cell, size) >= 0.5
+    material = mask.astype(np.uint8)
+    outside = cv2.distanceTransform(1 - material, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    inside = cv2.distanceTransform(material, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    sdf = ((outside - inside) * cell).astype(np.float64)
+    # A cell's distance is to the nearest cell centre of the other kind: half a cell more
+    # than to the boundary between them.
+    sdf = np.where(sdf > 0, sdf - 0.5 * cell, sdf + 0.5 * cell)
+    gy, gx = np.gradient(sdf, cell)
+    corner = -(size // 2 + 0.5) * cell  # face coordinates of the grid's (0, 0) corner
+    cached = (sdf, gx, gy, corner, cell)
+    face._masks["sdf"] = cached
+    return cached
+
+
+def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarray):
+    """Refine the turn and shift on the scan's own points: those on the plane should lie on
+    the face's material, those seen beyond it off it (a logistic fit of the outline, with
+    a narrowing width); a fraction of the point spacing, where the pixels give one pixel."""
+    from scipy.ndimage import map_coordinates
+    from scipy.optimize import minimize
+
+    sdf, gx, gy, corner, cell = _face_sdf(face)
+    pts = np.concatenate([frame.raw_on_2d, frame.raw_through_2d])
+    sign = np.concatenate([np.ones(len(frame.raw_on_2d)), -np.ones(len(frame.raw_through_2d))])
+    if len(frame.raw_on_2d) < 20:
+        return theta, shift
+
+    def sample(field, q):
+        idx = (q[:, ::-1] - corner) / cell - 0.5  # (row, col) of cell centres
+        return map_coordinates(field, idx.T, order=1, mode="nearest")
+
+    x = np.array([theta, shift[0], shift[1]], np.float64)
+    for width in (2.0, 1.0, 0.5, 0.3):
+        c, s_ = math.cos(x[0]), math.sin(x[0])
+        rot = np.array([[c, -s_], [s_, c]])
+        d0 = sample(sdf, (pts - x[1:]) @ rot)
+        band = np.flatnonzero(np.abs(d0) < 4.0 * width + 2.0)
+        band = band[:: max(1, len(band) // _MAX_FIT_POINTS)]
+        p, sg = pts[band], sign[band]
+        if len(p) < 20:
+            break
+
+        def loss(v, p=p, sg=sg, width=width):
+            c, s_ = math.cos(v[0]), math.sin(v[0])
+            rot = np.array([[c, -s_], [s_, c]])
+            rel = p - v[1:]
+            q = rel @ rot
+            z = sg * sample(sdf, q) / width
+            value = np.logaddexp(0.0, z)
+            dz = 0.5 * (1.0 + np.tanh(0.5 * z)) * sg / width  # sigmoid(z) dz/dsd
+            g = np.stack([sample(gx, q), sample(gy, q)], axis=1) * dz[:, None]
+            # q = R^T (p - t): dq/dt = -R^T, dq/dtheta = dR^T/dtheta (p - t)
+            drot = np.array([[-s_, -c], [c, -s_]])
+            dq_dtheta = rel @ drot
+            grad_t = -(g @ rot.T).sum(axis=0)
+            grad_theta = float(np.sum(g * dq_dtheta))
+            return float(value.sum()), np.array([grad_theta, grad_t[0], grad_t[1]])
+
+        result = minimize(loss, x, jac=True, method="L-BFGS-B", options={"maxiter": 40})
+        if np.all(np.isfinite(result.x)):
+            x = result.x
+    return float(x[0]), x[1:].copy()
+
+
+def _procrustes_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray]:
+    """The turn and shift that best map *src* onto *dst* (least squares)."""
+    ms, md = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - ms, dst - md
+    sxx = float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+    sxy = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+    theta = math.atan2(sxy, sxx)
+    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    return theta, md - rot @ ms
+
+
+def _pose(frame: RegionFrame, object_from_face: np.ndarray, theta: float, shift) -> np.ndarray:
+    """``world_from_object`` for the face turned by *theta* and moved by *shift* in the plane."""
+    turn = np.eye(4)
+    c, s = math.cos(theta), math.sin(theta)
+    turn[:2, :2] = [[c, -s], [s, c]]
+    turn[:2, 3] = shift
+    face_from_object = np.linalg.inv(object_from_face)
+    return frame.world_from_plane() @ turn @ face_from_object

@@ -1,0 +1,118 @@
+"""Is a pose right?  The posed part's surface, checked against what the sensor sees.
+
+Each surface sample of the posed part that faces the sensor (within :data:`FACING_DEG`
+of its ray) falls on a pixel of the range image, where the scan's first surface is:
+
+- **seen** within the tolerance (plus the depth change across a pixel at its slope):
+  the scan confirms the part there;
+- **nearer**: something covers the part there (neutral);
+- **farther**, or nothing with the pixels around seen farther: the sensor sees past
+  the part's surface, which cannot be where the pose puts it (**through**);
+- no data: not seen.
+
+``fitness`` is seen over all facing samples that are not covered; a pose with more than
+:data:`MAX_THROUGH` of them *through* hides scan points seen behind it and is wrong.
+``visible_fraction`` is the share of the up-facing samples (normal within 70° of up)
+seen, covered ones included in the count.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import PartModel
+from .scene import ScanScene
+
+__all__ = ["Check", "check_pose", "explained_pixels"]
+
+#: Samples whose normal is further than this from the sensor's ray do not count, degrees.
+FACING_DEG = 60.0
+#: A pose may see through at most this share of its uncovered facing samples.
+MAX_THROUGH = 0.08
+#: Up-facing, for ``visible_fraction``: normal within this of up, degrees.
+UP_FACING_DEG = 70.0
+#: Depth change across a pixel is capped at this slope (steeper is edge-on).
+_MAX_TAN = 4.0
+
+
+@dataclass(frozen=True, slots=True)
+class Check:
+    """A pose's verdict from the scan (see the module docstring); areas in mm²."""
+
+    fitness: float
+    through: float
+    seen_mm2: float
+    through_mm2: float
+    visible_fraction: float
+    seen_pixels: np.ndarray
+
+    @property
+    def score(self) -> float:
+        """What the poses of one region are ranked by: area seen, less thrice what the pose
+        would hide."""
+        return self.seen_mm2 - 3.0 * self.through_mm2
+
+
+def check_pose(
+    scene: ScanScene, model: PartModel, world_from_object: np.ndarray, *, tolerance_mm: float,
+    up: np.ndarray, stride: int = 1,
+) -> Check:  # fmt: skip
+    """Check one pose against the scan (*stride* > 1: every stride-th sample, for ranking)."""
+    rot, shift = world_from_object[:3, :3], world_from_object[:3, 3]
+    s = model.samples_mm[::stride]
+    n = model.sample_normals[::stride] @ rot.T
+    x = s @ rot.T + shift
+    image = scene.image
+    rays = scene.view.directions(x)
+    cos = -np.einsum("ij,ij->i", n, rays)
+    facing = cos >= math.cos(math.radians(FACING_DEG))
+    flat, seen_depth, own = image.lookup(x[facing])
+    c = np.clip(cos[facing], 1e-6, 1.0)
+    tol = tolerance_mm + 0.75 * image.pixel_mm * np.minimum(np.sqrt(1 - c * c) / c, _MAX_TAN)
+    with np.errstate(invalid="ignore"):
+        diff = seen_depth - own
+        seen = np.abs(diff) <= tol
+        nearer = diff < -tol
+        farther = diff > tol
+    uncovered = ~nearer
+    count = max(int(uncovered.sum()), 1)
+    area = model.sample_area_mm2 * stride
+    up_facing = (n @ up) >= math.cos(math.radians(UP_FACING_DEG))
+    up_seen = np.zeros(len(x), bool)
+    up_seen[np.flatnonzero(facing)[seen]] = True
+    visible = float(up_seen[up_facing].sum()) / max(int(up_facing.sum()), 1)
+    return Check(
+        fitness=float(seen.sum()) / count,
+        through=float(farther.sum()) / count,
+        seen_mm2=float(seen.sum()) * area,
+        through_mm2=float(farther.sum()) * area,
+        visible_fraction=visible,
+        seen_pixels=np.unique(flat[seen & (flat >= 0)]),
+    )
+
+
+def explained_pixels(
+    scene: ScanScene, model: PartModel, world_from_object: np.ndarray, *, tolerance_mm: float
+) -> np.ndarray:
+    """The valid pixels whose point lies on the posed part's surface (flat indices)."""
+    rot, shift = world_from_object[:3, :3], world_from_object[:3, 3]
+    x = model.samples_mm @ rot.T + shift
+    uv, _ = scene.view.to_image(x)
+    img = scene.image
+    f = (uv - img.origin_uv) / img.pixel_mm
+    h, w = img.shape
+    lo = np.floor(np.nanmin(f, axis=0)).astype(int) - 2
+    hi = np.ceil(np.nanmax(f, axis=0)).astype(int) + 2
+    c0, r0 = max(lo[0], 0), max(lo[1], 0)
+    c1, r1 = min(hi[0], w), min(hi[1], h)
+    if c1 <= c0 or r1 <= r0:
+        return np.zeros(0, np.int64)
+    rr, cc = np.mgrid[r0:r1, c0:c1]
+    flat = (rr * w + cc).ravel()
+    flat = flat[scene.valid[flat] & ~scene.bin_mask[flat]]
+    local = (scene.points[flat] - shift) @ rot
+    d = model.distance_mm(local)
+    return flat[d <= tolerance_mm]
