@@ -14,11 +14,11 @@ import sys
 
 from .. import __version__
 from ..errors import O3dGraspError
-from . import batch, evaluate, export, fit_weights, grasp, grid, pick, sources
+from . import batch, evaluate, export, fit_weights, grasp, grid, locate, pick, sources
 
 __all__ = ["build_parser", "main"]
 
-COMMANDS = (grasp, batch, export, grid, evaluate, fit_weights, pick, sources)
+COMMANDS = (grasp, batch, export, grid, evaluate, fit_weights, locate, pick, sources)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -51,8 +51,15 @@ _log = logging.getLogger(__name__)
 
 #: A second pose of a region that scores this share of the best makes it ambiguous.
 AMBIGUOUS_SHARE = 0.9
+#: ... unless it would hide more than this much more of what the sensor sees behind it
+#: (a bracket's standing flange on the wrong side shows only its edge, over the floor), mm².
+RIVAL_THROUGH_MM2 = 60.0
 #: Two poses whose posed surfaces are within this of each other are the same placement, mm.
 SAME_PLACEMENT_MM = 2.0
+#: Poses of one region within this of each other are one placement, told apart by the fine
+#: alignment's fit (the pixels cannot), mm; and poses scoring at least this share of the best.
+NEAR_PLACEMENT_MM = 6.0
+CLOSE_SCORE = 0.97
 #: A region already explained to this share is not looked at again.
 EXPLAINED_SHARE = 0.5
 #: Samples used to rank poses (every k-th, so that about this many remain).
@@ -203,7 +210,14 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
         return None
     refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
     final = rank(refined, stride_samples=0)
-    top_score, top, check = final[0]
+    # Within one placement the pixels cannot tell poses a pixel apart; the fine alignment's
+    # fit to the scan's points can.
+    best_score = final[0][0]
+    close = [f for f in final if f[0] >= CLOSE_SCORE * best_score and _same_placement(
+        models, f[1], final[0][1], mm=NEAR_PLACEMENT_MM)]  # fmt: skip
+    top_score, top, check = min(close, key=lambda f: (f[1].fit_loss, -f[0]))
+    final = [top_entry for top_entry in final if top_entry[1] is not top]
+    final.insert(0, (top_score, top, check))
     region_seen = np.isin(region.pixels, check.seen_pixels).mean()
     _log.debug(
         "region %.0f mm² at %s: %d candidates, best %s face %d score %.0f fitness %.3f "
@@ -222,8 +236,12 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     # Most of what it confirms must be new: not a part already found.
     if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
         return None
-    for score, h, _ in final[1:]:
-        if score >= AMBIGUOUS_SHARE * top_score and not _same_placement(models, top, h):
+    for score, h, c in final[1:]:
+        rival = (
+            score >= AMBIGUOUS_SHARE * top_score
+            and c.through_mm2 <= check.through_mm2 + RIVAL_THROUGH_MM2
+        )
+        if rival and not _same_placement(models, top, h, mm=NEAR_PLACEMENT_MM):
             return None
     return top.model_index, top.world_from_object, check
 
@@ -242,7 +260,7 @@ def _diameter(points_2d: np.ndarray) -> float:
     return float(np.sqrt((d * d).sum(axis=2).max()))
 
 
-def _same_placement(models, a, b) -> bool:
+def _same_placement(models, a, b, *, mm: float = SAME_PLACEMENT_MM) -> bool:
     if a.model_index != b.model_index:
         return False
     model = models[a.model_index]
@@ -250,7 +268,7 @@ def _same_placement(models, a, b) -> bool:
     moved = s @ b.world_from_object[:3, :3].T + b.world_from_object[:3, 3]
     inv = np.linalg.inv(a.world_from_object)
     local = moved @ inv[:3, :3].T + inv[:3, 3]
-    return float(model.distance_mm(local).max()) <= SAME_PLACEMENT_MM
+    return float(model.distance_mm(local).max()) <= mm
 
 
 def _symmetries(model: PartModel) -> np.ndarray:

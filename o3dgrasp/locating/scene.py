@@ -69,6 +69,22 @@ class ScanScene:
     regions: tuple[Region, ...]
     scan_mm: np.ndarray
     point_pixel: np.ndarray
+    floor: tuple[np.ndarray, np.ndarray] | None = None
+    box: tuple[np.ndarray, np.ndarray] | None = None
+
+    def outside(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
+        """Which points lie in the bin's solid (below its floor, beyond a box's walls) by
+        more than *margin_mm*: no part can be there."""
+        out = np.zeros(len(points_mm), bool)
+        if self.box is not None:
+            lo, hi = self.box
+            out |= np.any(points_mm[:, :2] < lo[:2] - margin_mm, axis=1)
+            out |= np.any(points_mm[:, :2] > hi[:2] + margin_mm, axis=1)
+            out |= points_mm[:, 2] < lo[2] - margin_mm
+        if self.floor is not None:
+            centre, normal = self.floor
+            out |= (points_mm - centre) @ normal < -margin_mm
+        return out
 
     @property
     def view(self) -> SensorView:
@@ -107,14 +123,18 @@ def read_scene(
     regions = _regions(labels, world, pixel_area)
     regions = _grow(regions, labels, world, valid & ~bin_mask, (h, w), step_mm=settings.step_mm,
                     image=image, raw=(points_mm, point_pixel))  # fmt: skip
+    floor_plane = None
     if bin_geometry is None:
         floor = _floor_region(regions, up, float(np.nanmin(world @ up)) if valid.any() else 0.0)
         if floor is not None:
             bin_mask[regions[floor].pixels] = True
             labels[regions[floor].pixels] = -1
+            r = regions[floor]
+            floor_plane = (r.centre_mm, r.normal if r.normal @ up > 0 else -r.normal)
             regions = regions[:floor] + regions[floor + 1 :]
+    box = bin_geometry.box_mm if bin_geometry is not None else None
     return ScanScene(image, world, normals, valid, bin_mask, labels, pixel_area, tuple(regions),
-                     points_mm, point_pixel)  # fmt: skip
+                     points_mm, point_pixel, floor_plane, box)  # fmt: skip
 
 
 def _pixel_points(image: RangeImage) -> tuple[np.ndarray, np.ndarray]:

@@ -71,6 +71,7 @@ class Hypothesis:
     world_from_object: np.ndarray
     theta: float
     shift: np.ndarray
+    fit_loss: float = math.inf
 
 
 def region_frame(
@@ -195,9 +196,9 @@ def face_hypotheses(
 
 def refine(frame: RegionFrame, face: Face, h: Hypothesis) -> Hypothesis:
     """*h* aligned on the scan's own points (:func:`_align_points`)."""
-    theta, shift = _align_points(frame, face, h.theta, h.shift)
+    theta, shift, loss = _align_points(frame, face, h.theta, h.shift)
     pose = _pose(frame, face.frame, theta, shift)
-    return Hypothesis(h.model_index, h.face_index, pose, theta, shift)
+    return Hypothesis(h.model_index, h.face_index, pose, theta, shift, loss)
 
 
 def _raster_points(points_2d, lo, cell, shape, *, close: bool) -> np.ndarray:
@@ -333,13 +334,14 @@ def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarra
     pts = np.concatenate([frame.raw_on_2d, frame.raw_through_2d])
     sign = np.concatenate([np.ones(len(frame.raw_on_2d)), -np.ones(len(frame.raw_through_2d))])
     if len(frame.raw_on_2d) < 20:
-        return theta, shift
+        return theta, shift, math.inf
 
     def sample(field, q):
         idx = (q[:, ::-1] - corner) / cell - 0.5  # (row, col) of cell centres
         return map_coordinates(field, idx.T, order=1, mode="nearest")
 
     x = np.array([theta, shift[0], shift[1]], np.float64)
+    mean_loss = math.inf
     for width in (2.0, 1.0, 0.5, 0.3):
         c, s_ = math.cos(x[0]), math.sin(x[0])
         rot = np.array([[c, -s_], [s_, c]])
@@ -369,7 +371,8 @@ def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarra
         result = minimize(loss, x, jac=True, method="L-BFGS-B", options={"maxiter": 40})
         if np.all(np.isfinite(result.x)):
             x = result.x
-    return float(x[0]), x[1:].copy()
+            mean_loss = float(result.fun) / len(p)
+    return float(x[0]), x[1:].copy(), mean_loss
 
 
 def _procrustes_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray]:

@@ -11,7 +11,9 @@ of its ray) falls on a pixel of the range image, where the scan's first surface 
 - no data: not seen.
 
 ``fitness`` is seen over all facing samples that are not covered; a pose with more than
-:data:`MAX_THROUGH` of them *through* hides scan points seen behind it and is wrong.
+:data:`MAX_THROUGH` of them *through* hides scan points seen behind it and is wrong, and
+so is one that puts the part into the bin's floor or walls (those samples count as
+*through* too, facing or not).
 ``visible_fraction`` is the share of the up-facing samples (normal within 70° of up)
 seen, covered ones included in the count.
 """
@@ -29,7 +31,7 @@ from .scene import ScanScene
 __all__ = ["Check", "check_pose", "explained_pixels"]
 
 #: Samples whose normal is further than this from the sensor's ray do not count, degrees.
-FACING_DEG = 60.0
+FACING_DEG = 75.0
 #: A pose may see through at most this share of its uncovered facing samples.
 MAX_THROUGH = 0.08
 #: Up-facing, for ``visible_fraction``: normal within this of up, degrees.
@@ -66,6 +68,7 @@ def check_pose(
     n = model.sample_normals[::stride] @ rot.T
     x = s @ rot.T + shift
     image = scene.image
+    inside_bin = ~scene.outside(x, tolerance_mm)
     rays = scene.view.directions(x)
     cos = -np.einsum("ij,ij->i", n, rays)
     facing = cos >= math.cos(math.radians(FACING_DEG))
@@ -84,11 +87,13 @@ def check_pose(
     up_seen = np.zeros(len(x), bool)
     up_seen[np.flatnonzero(facing)[seen]] = True
     visible = float(up_seen[up_facing].sum()) / max(int(up_facing.sum()), 1)
+    # Samples in the bin's solid are impossible, like cover where the sensor sees through.
+    solid = int((~inside_bin).sum())
     return Check(
         fitness=float(seen.sum()) / count,
-        through=float(farther.sum()) / count,
+        through=float(farther.sum() + solid) / count,
         seen_mm2=float(seen.sum()) * area,
-        through_mm2=float(farther.sum()) * area,
+        through_mm2=float(farther.sum() + solid) * area,
         visible_fraction=visible,
         seen_pixels=np.unique(flat[seen & (flat >= 0)]),
     )

@@ -238,6 +238,11 @@ def load_scene(
     cache: dict[str, GraspsFile] = {}
     instances = []
     for e in entries:
+        if e.grasps_path is None:
+            raise InvalidInputError(
+                f"{poses}: instance {e.id!r} names only its part file, no grasps JSON: give "
+                "`o3dgrasp locate` the grasps JSON of each part (--part PART.json)"
+            )
         key = os.path.realpath(e.grasps_path)
         if key not in cache:
             cache[key] = read_grasps(e.grasps_path, grippers=grippers)
