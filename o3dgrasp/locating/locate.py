@@ -218,7 +218,9 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     top_score, top, check = min(close, key=lambda f: (f[1].fit_loss, -f[0]))
     final = [top_entry for top_entry in final if top_entry[1] is not top]
     final.insert(0, (top_score, top, check))
-    region_seen = np.isin(region.pixels, check.seen_pixels).mean()
+    on_part = explained_pixels(scene, models[top.model_index], top.world_from_object,
+                               tolerance_mm=settings.tolerance_mm)  # fmt: skip
+    region_seen = np.isin(region.pixels, on_part).mean()
     _log.debug(
         "region %.0f mm² at %s: %d candidates, best %s face %d score %.0f fitness %.3f "
         "through %.3f region seen %.2f; runner-up %s",

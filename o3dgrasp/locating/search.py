@@ -323,29 +323,47 @@ def _face_sdf(face: Face):
     return cached
 
 
+def _bilinear(field: np.ndarray, rc: np.ndarray, cell: float):
+    """The bilinear interpolant of *field* at fractional (row, col) *rc* (cell-centre
+    units), and its gradient per mm along (x = col, y = row)."""
+    h, w = field.shape
+    r = np.clip(rc[:, 0], 0.0, h - 1.000001)
+    c = np.clip(rc[:, 1], 0.0, w - 1.000001)
+    r0, c0 = r.astype(np.int64), c.astype(np.int64)
+    fr, fc = r - r0, c - c0
+    flat = field.ravel()
+    i = r0 * w + c0
+    f00, f01, f10, f11 = flat[i], flat[i + 1], flat[i + w], flat[i + w + 1]
+    top = f00 + fc * (f01 - f00)
+    bottom = f10 + fc * (f11 - f10)
+    value = top + fr * (bottom - top)
+    d_col = ((1 - fr) * (f01 - f00) + fr * (f11 - f10)) / cell
+    d_row = (bottom - top) / cell
+    return value, d_col, d_row
+
+
 def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarray):
     """Refine the turn and shift on the scan's own points: those on the plane should lie on
     the face's material, those seen beyond it off it (a logistic fit of the outline, with
-    a narrowing width); a fraction of the point spacing, where the pixels give one pixel."""
-    from scipy.ndimage import map_coordinates
+    a narrowing width); a fraction of the point spacing, where the pixels give one pixel.
+    Returns the turn, the shift and the mean loss at the finest width."""
     from scipy.optimize import minimize
 
-    sdf, gx, gy, corner, cell = _face_sdf(face)
+    sdf, _, _, corner, cell = _face_sdf(face)
     pts = np.concatenate([frame.raw_on_2d, frame.raw_through_2d])
     sign = np.concatenate([np.ones(len(frame.raw_on_2d)), -np.ones(len(frame.raw_through_2d))])
     if len(frame.raw_on_2d) < 20:
         return theta, shift, math.inf
 
-    def sample(field, q):
-        idx = (q[:, ::-1] - corner) / cell - 0.5  # (row, col) of cell centres
-        return map_coordinates(field, idx.T, order=1, mode="nearest")
+    def at(q):
+        return _bilinear(sdf, (q[:, ::-1] - corner) / cell - 0.5, cell)
 
     x = np.array([theta, shift[0], shift[1]], np.float64)
     mean_loss = math.inf
-    for width in (2.0, 1.0, 0.5, 0.3):
+    for width in (1.5, 0.6, 0.3):
         c, s_ = math.cos(x[0]), math.sin(x[0])
         rot = np.array([[c, -s_], [s_, c]])
-        d0 = sample(sdf, (pts - x[1:]) @ rot)
+        d0, _, _ = at((pts - x[1:]) @ rot)
         band = np.flatnonzero(np.abs(d0) < 4.0 * width + 2.0)
         band = band[:: max(1, len(band) // _MAX_FIT_POINTS)]
         p, sg = pts[band], sign[band]
@@ -357,18 +375,18 @@ def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarra
             rot = np.array([[c, -s_], [s_, c]])
             rel = p - v[1:]
             q = rel @ rot
-            z = sg * sample(sdf, q) / width
+            d, gx, gy = at(q)
+            z = sg * d / width
             value = np.logaddexp(0.0, z)
             dz = 0.5 * (1.0 + np.tanh(0.5 * z)) * sg / width  # sigmoid(z) dz/dsd
-            g = np.stack([sample(gx, q), sample(gy, q)], axis=1) * dz[:, None]
+            g = np.stack([gx, gy], axis=1) * dz[:, None]
             # q = R^T (p - t): dq/dt = -R^T, dq/dtheta = dR^T/dtheta (p - t)
             drot = np.array([[-s_, -c], [c, -s_]])
-            dq_dtheta = rel @ drot
             grad_t = -(g @ rot.T).sum(axis=0)
-            grad_theta = float(np.sum(g * dq_dtheta))
+            grad_theta = float(np.sum(g * (rel @ drot)))
             return float(value.sum()), np.array([grad_theta, grad_t[0], grad_t[1]])
 
-        result = minimize(loss, x, jac=True, method="L-BFGS-B", options={"maxiter": 40})
+        result = minimize(loss, x, jac=True, method="BFGS", options={"maxiter": 30, "gtol": 1e-3})
         if np.all(np.isfinite(result.x)):
             x = result.x
             mean_loss = float(result.fun) / len(p)

@@ -1,0 +1,222 @@
+"""``o3dgrasp locate``: poses from the scan and the CAD, against known poses.
+
+Scenes are built here with :mod:`o3dgrasp.testing.bins` (parts dropped into a box and
+scanned from above), so each true pose is known; a pose's error is the largest distance
+from the located part's surface to the true one's (a symmetric equivalent has error 0).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from o3dgrasp.cli import main
+from o3dgrasp.locating import locate_parts
+from o3dgrasp.part import load_part, make_part
+from o3dgrasp.picking.inputs import box_bin
+from o3dgrasp.results.locating import LocatePart, LocateSettings
+from o3dgrasp.testing import bins, meshes
+
+from .conftest import write_mesh
+
+ROOT = Path(__file__).resolve().parents[1]
+PARTS = ROOT / "samples" / "parts"
+SAMPLE_BIN = ROOT / "samples" / "bin"
+BOX = "0,0,0,450,330,150"
+
+
+def _surface_error(part, located: np.ndarray, truth: np.ndarray) -> float:
+    """Largest distance from the located part's surface to the true part's (mm)."""
+    from o3dgrasp.locating.model import build_model
+
+    model = build_model("p", part)
+    s = model.samples_mm[::5]
+    moved = s @ located[:3, :3].T + located[:3, 3]
+    inv = np.linalg.inv(truth)
+    return float(model.distance_mm(moved @ inv[:3, :3].T + inv[:3, 3]).max())
+
+
+def _scene(placed, *, seed=0, density=1.0):
+    return bins.scan_bin(placed, points_per_mm2=density, noise_mm=0.1, seed=seed)
+
+
+@pytest.fixture(scope="module")
+def lone_plate():
+    """plate_holes.stl (no symmetry: its holes are off-centre) dropped at a known yaw."""
+    v, t = bins.sample_part("plate_holes")
+    rotation = Rotation.from_euler("z", 23.0, degrees=True).as_matrix()
+    pose = bins.drop(v, t, [bins.bin_shell()], rotation=rotation, xy_mm=(200.0, 160.0))
+    placed = [bins.PlacedPart("plate_1", "plate_holes", v, t, pose)]
+    return placed, _scene(placed)
+
+
+def _locate(scan, names, **kw):
+    parts = [LocatePart(n, load_part(PARTS / f"{n}.stl"), str(PARTS / f"{n}.stl")) for n in names]
+    return locate_parts(scan, parts, bin_geometry=box_bin((0, 0, 0), (450, 330, 150)), **kw)
+
+
+def test_a_lone_part_comes_back_at_its_pose(lone_plate):
+    placed, scan = lone_plate
+    result = _locate(scan, ["plate_holes"])
+    assert len(result.instances) == 1
+    inst = result.instances[0]
+    assert inst.id == "plate_holes_1"
+    part = load_part(PARTS / "plate_holes.stl")
+    assert _surface_error(part, inst.world_from_object, placed[0].world_from_object) <= 0.2
+    assert inst.fitness > 0.95 and inst.visible_fraction > 0.95 and 0 <= inst.rmse_mm < 0.3
+    m = inst.world_from_object
+    np.testing.assert_allclose(m[:3, :3] @ m[:3, :3].T, np.eye(3), atol=1e-9)
+    assert np.linalg.det(m[:3, :3]) > 0 and m[3].tolist() == [0, 0, 0, 1]
+
+
+def test_a_moved_part_file_gives_poses_in_its_own_frame(lone_plate, tmp_path):
+    placed, scan = lone_plate
+    part = load_part(PARTS / "plate_holes.stl")
+    moved = meshes.random_rigid_transform(np.random.default_rng(4), max_translation_mm=300.0)
+    path = write_mesh(tmp_path / "moved.stl", meshes.transform_vertices(part.vertices_mm, moved),
+                      part.triangles)  # fmt: skip
+    moved_part = load_part(path)
+    result = locate_parts(scan, [LocatePart("moved", moved_part, path)],
+                          bin_geometry=box_bin((0, 0, 0), (450, 330, 150)))  # fmt: skip
+    assert len(result.instances) == 1
+    # The moved file's frame: its surface is the original's moved, so its true pose is
+    # the original's pose times the inverse motion.
+    truth = placed[0].world_from_object @ np.linalg.inv(moved)
+    assert _surface_error(moved_part, result.instances[0].world_from_object, truth) <= 0.2
+
+
+def test_an_empty_bin_gives_no_instances_and_absent_parts_are_not_found(lone_plate):
+    empty = _scene([])
+    assert _locate(empty, ["plate_holes", "hex_plate"]).instances == ()
+    _, scan = lone_plate
+    assert _locate(scan, ["hex_plate", "narrow_strip"]).instances == ()
+
+
+def test_the_demo_bin_finds_what_shows_and_nothing_else():
+    scan = np.load(SAMPLE_BIN / "scan.npy").astype(np.float64)
+    truth = json.loads((SAMPLE_BIN / "POSES.json").read_text())["instances"]
+    names = ["hex_plate", "ribbed_plate", "rect_plate_slots", "narrow_strip", "l_bracket"]
+    result = _locate(scan, names)
+    found = {}
+    for inst in result.instances:
+        name = names[inst.part_index]
+        part = load_part(PARTS / f"{name}.stl")
+        errors = {
+            t["id"]: _surface_error(part, inst.world_from_object, np.array(t["world_from_object"]))
+            for t in truth
+            if t["grasps"] == f"{name}.json"
+        }
+        best = min(errors, key=errors.get)
+        assert errors[best] <= 1.0, (inst.id, errors)
+        assert best not in found, best  # one report per instance
+        found[best] = errors[best]
+    # The hexagon under the upside-down ribbed plate shows nothing; every other one is found.
+    assert set(found) == {t["id"] for t in truth} - {"hex_covered"}
+    assert float(np.median(list(found.values()))) <= 0.5
+
+
+def test_a_symmetric_part_reports_its_class(lone_plate):
+    scan = np.load(SAMPLE_BIN / "scan.npy").astype(np.float64)
+    result = _locate(scan, ["narrow_strip"])
+    strip = [i for i in result.instances]
+    assert len(strip) == 1
+    inst = strip[0]
+    part = load_part(PARTS / "narrow_strip.stl")
+    truth = json.loads((SAMPLE_BIN / "POSES.json").read_text())["instances"]
+    true_pose = np.array(next(t for t in truth if t["id"] == "strip_over")["world_from_object"])
+    # A plain strip: identity and three half turns; every member holds the true pose.
+    assert len(inst.symmetric_to) == 3
+    for member in [inst.world_from_object, *inst.symmetric_to]:
+        assert _surface_error(part, member, true_pose) <= 1.0
+    # The reported member has the object's +z nearest up.
+    heights = [m[2, 2] for m in [inst.world_from_object, *inst.symmetric_to]]
+    assert heights[0] == max(heights)
+
+
+# ---------------------------------------------------------------- the command
+
+
+def _parts_args():
+    names = ["hex_plate", "ribbed_plate", "rect_plate_slots", "narrow_strip", "l_bracket"]
+    return [a for n in names for a in ("--part", str(SAMPLE_BIN / f"{n}.json"))]
+
+
+def test_the_command_writes_poses_that_pick_reads(tmp_path, capsys):
+    out = tmp_path / "found" / "POSES.json"
+    out.parent.mkdir()
+    code = main(["locate", "--scene", str(SAMPLE_BIN / "scan.npy"), *_parts_args(), "--bin", BOX,
+                 "--out", str(out)])  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "rect_plate_slots_1" in printed and f"wrote {out}" in printed
+    doc = json.loads(out.read_text())
+    assert doc["units"] == "mm" and len(doc["instances"]) == 5
+    for item in doc["instances"]:
+        assert (out.parent / item["part"]).resolve() == (PARTS / Path(item["part"]).name).resolve()
+        assert (out.parent / item["grasps"]).is_file()
+        assert 0 <= item["fitness"] <= 1 and 0 <= item["visible_fraction"] <= 1
+        assert item["rmse_mm"] >= 0
+    picks = tmp_path / "picks.json"
+    assert main(["-q", "pick", "--scene", str(SAMPLE_BIN / "scan.npy"), "--poses", str(out),
+                 "--bin", BOX, "--out", str(picks)]) == 0  # fmt: skip
+    assert json.loads(picks.read_text())["order"]
+
+
+def test_a_part_file_entry_cannot_feed_pick(tmp_path, lone_plate):
+    _, scan = lone_plate
+    np.save(tmp_path / "scan.npy", scan.astype(np.float32))
+    out = tmp_path / "POSES.json"
+    assert main(["-q", "locate", "--scene", str(tmp_path / "scan.npy"), "--part",
+                 str(PARTS / "plate_holes.stl"), "--bin", BOX, "--out", str(out)]) == 0  # fmt: skip
+    item = json.loads(out.read_text())["instances"][0]
+    assert "grasps" not in item and item["part"].endswith("plate_holes.stl")
+
+
+def _refused(capsys, argv, *words):
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("o3dgrasp: error: ")
+    for w in words:
+        assert w in err[0], err[0]
+
+
+def test_errors_are_one_line_and_write_nothing(tmp_path, capsys, lone_plate):
+    _, scan = lone_plate
+    out = tmp_path / "POSES.json"
+    plate = str(PARTS / "plate_holes.stl")
+    empty = tmp_path / "empty.ply"
+    empty.write_bytes(b"")
+    _refused(capsys, ["locate", "--scene", str(empty), "--part", plate, "--out", str(out)],
+             "empty.ply")  # fmt: skip
+    metres = tmp_path / "metres.npy"
+    np.save(metres, (scan / 1000.0).astype(np.float32))
+    _refused(capsys, ["locate", "--scene", str(metres), "--part", plate, "--out", str(out)],
+             "metres.npy: the scan spans", "mm, smaller than the part plate_holes.stl",
+             "--scan-units")  # fmt: skip
+    _refused(capsys, ["locate", "--scene", str(metres), "--part", plate, "--bin", "1,2,3",
+                      "--scan-units", "m", "--out", str(out)], "--bin")  # fmt: skip
+    _refused(capsys, ["locate", "--scene", str(metres), "--part", str(tmp_path / "no.stl"),
+                      "--out", str(out)], "no.stl")  # fmt: skip
+    assert not out.exists()
+
+
+def test_a_part_in_metres_gives_poses_in_metres(tmp_path, lone_plate):
+    placed, scan = lone_plate
+    part = load_part(PARTS / "plate_holes.stl")
+    path = write_mesh(tmp_path / "plate_m.stl", part.vertices_mm / 1000.0, part.triangles)
+    np.save(tmp_path / "scan.npy", scan.astype(np.float32))
+    out = tmp_path / "POSES.json"
+    assert main(["-q", "locate", "--scene", str(tmp_path / "scan.npy"), "--scan-units", "mm",
+                 "--part", path, "--units", "m", "--bin", "0,0,0,0.45,0.33,0.15",
+                 "--out", str(out)]) == 0  # fmt: skip
+    doc = json.loads(out.read_text())
+    assert doc["units"] == "m"
+    m = np.array(doc["instances"][0]["world_from_object"])
+    m[:3, 3] *= 1000.0
+    metre_part = make_part(part.vertices_mm, part.triangles)
+    assert _surface_error(metre_part, m, placed[0].world_from_object) <= 0.2
