@@ -68,26 +68,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def load_parts(paths: list[str], units: str | None):
-    """The parts to look for: ``(LocatePart, …)`` and the run's units.
+def load_parts(paths: list[str], units: str | None, *, grippers=None):
+    """The parts to look for, the run's units, and each grasps JSON read back (by path).
 
     A ``.json`` is a grasps JSON, read as ``pick`` reads it (its part file, checked); any
-    other file is a part file, read as ``grasp`` reads it.
+    other file is a part file, read as ``grasp`` reads it.  The units are *units*, else
+    the first part's (a grasps JSON's, a STEP file's declared unit, mm for a mesh).
     """
     from ..part import PartRequest, load_part
     from ..picking.inputs import read_grasps
     from ..results.locating import LocatePart
 
-    out = []
+    out, grasps = [], {}
     for path in paths:
         if path.lower().endswith(".json"):
-            g = read_grasps(path)
-            part = g.part
-            out.append(LocatePart(Path(part.path).stem, part, part.path, path))
+            g = read_grasps(path, grippers=grippers)
+            grasps[path] = g
+            out.append(LocatePart(Path(g.part.path).stem, g.part, g.part.path, path))
         else:
             part = load_part(PartRequest(path, units=units))
             out.append(LocatePart(Path(path).stem, part, path))
-    return tuple(out), units or out[0].part.units
+    return tuple(out), units or out[0].part.units, grasps
 
 
 def check_scale(scan_path: str, scan_mm, parts) -> None:
@@ -127,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
             from ..recording import check_viewer_url
 
             check_viewer_url(args.connect)
-        parts, units = load_parts(args.part, args.units)
+        parts, units, _ = load_parts(args.part, args.units)
         outputs.add_inputs([p.path for p in parts])
         scan = read_scan(args.scene, units=args.scan_units or units)
         check_scale(args.scene, scan, parts)

@@ -51,11 +51,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         required=True,
         help="the bin's point cloud in the world frame (PLY, PCD, XYZ, PTS, NPY)",
     )
-    p.add_argument(
+    found = p.add_mutually_exclusive_group(required=True)
+    found.add_argument(
         "--poses",
         metavar="POSES.json",
-        required=True,
         help="the detections: units and instances with id, grasps JSON and world_from_object",
+    )
+    found.add_argument(
+        "--grasps",
+        action="append",
+        metavar="GRASPS.json",
+        help="instead of --poses: locate the parts these grasps JSONs name in the scan, as "
+        "'o3dgrasp locate' does, and pick from them (repeatable; lengths in the first one's units)",
+    )
+    p.add_argument(
+        "--min-fitness",
+        type=float,
+        default=0.8,
+        metavar="F",
+        help="with --grasps: as for 'o3dgrasp locate' (default 0.8)",
+    )
+    p.add_argument(
+        "--poses-out",
+        metavar="POSES.json",
+        help="with --grasps: also write the poses located (atomically)",
     )
     p.add_argument(
         "--bin",
@@ -160,10 +179,7 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
     up = tuple(parse_direction(args.up, "--up"))
     sensor = None
     if args.sensor is not None:
-        from ..document.poses import read_poses
-
-        units = read_poses(args.poses).units
-        sensor = tuple(x * UNITS_TO_MM[units] for x in args.sensor)
+        sensor = tuple(x * UNITS_TO_MM[_units(args)] for x in args.sensor)
     names = {
         "max_tilt_deg": "--max-tilt",
         "surface_tolerance_mm": "--tolerance",
@@ -191,28 +207,78 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
         raise InvalidInputError(text) from None
 
 
+def _units(args: argparse.Namespace) -> str:
+    """The unit of the run's lengths: POSES.json's, or with --grasps the first grasps JSON's."""
+    if args.poses is not None:
+        from ..document.poses import read_poses
+
+        return read_poses(args.poses).units
+    from ..document.grasps import read_grasps_document
+
+    return read_grasps_document(args.grasps[0]).units
+
+
+def _located_scene(args: argparse.Namespace, settings: PickSettings, outputs):
+    """``--grasps``: locate the parts in the scan; the scene of what was found."""
+    from ..errors import InvalidInputError
+    from ..locating import locate_parts
+    from ..picking.inputs import located_scene, parse_bin, read_scan
+    from ..results.locating import LocateSettings
+    from .locate import check_scale, load_parts
+
+    grippers = tuple(args.gripper) if args.gripper else None
+    parts, units, grasps = load_parts(args.grasps, _units(args), grippers=grippers)
+    outputs.add_inputs([p.path for p in parts])
+    scan = read_scan(args.scene, units=args.scan_units or units)
+    check_scale(args.scene, scan, parts)
+    bin_geometry = parse_bin(args.bin, units=units) if args.bin else None
+    try:
+        how = LocateSettings(up=settings.up, sensor_mm=settings.sensor_mm,
+                             min_fitness=args.min_fitness, scan_pixel_mm=settings.scan_pixel_mm)  # fmt: skip
+    except InvalidInputError as exc:
+        raise InvalidInputError(str(exc).replace("`min_fitness`", "`--min-fitness`")) from None
+    located = locate_parts(scan, list(parts), settings=how, bin_geometry=bin_geometry,
+                           scan_path=args.scene, units=units)  # fmt: skip
+    return located, located_scene(scan, args.scene, located, grasps, bin=bin_geometry,
+                                  poses_path="<located>")  # fmt: skip
+
+
 def run(args: argparse.Namespace) -> int:
+    import os
+
     from .._files import STDOUT, Outputs
     from ..document import picks_bytes
+    from ..errors import InvalidInputError
     from ..picking import check_picks, load_scene
 
+    if args.poses_out and not args.grasps:
+        raise InvalidInputError("`--poses-out` writes what --grasps located: give --grasps")
     settings = settings_from_args(args)
     to_stdout = args.out == STDOUT
-    with Outputs(inputs=[args.scene, args.poses]) as outputs:
+    with Outputs(inputs=[args.scene, *([args.poses] if args.poses else args.grasps)]) as outputs:
         out = outputs.file(args.out, "--out") if args.out and not to_stdout else None
         rrd = outputs.file(args.rrd, "--rrd") if args.rrd else None
+        poses_out = outputs.file(args.poses_out, "--poses-out") if args.poses_out else None
         if args.connect:
             from ..recording import check_viewer_url
 
             check_viewer_url(args.connect)
         t0 = time.perf_counter()
-        scene = load_scene(
-            args.scene,
-            args.poses,
-            bin=args.bin,
-            scan_units=args.scan_units,
-            grippers=tuple(args.gripper) if args.gripper else None,
-        )
+        if args.grasps:
+            located, scene = _located_scene(args, settings, outputs)
+            if poses_out is not None:
+                from ..document.poses import located_bytes
+
+                folder = os.path.abspath(os.path.dirname(os.path.abspath(args.poses_out)))
+                outputs.stage(poses_out, located_bytes(located, folder=folder))
+        else:
+            scene = load_scene(
+                args.scene,
+                args.poses,
+                bin=args.bin,
+                scan_units=args.scan_units,
+                grippers=tuple(args.gripper) if args.gripper else None,
+            )
         outputs.add_inputs(scene.files)  # the files the grasps JSONs name: none is an output
         _log.info("loaded the scene in %.3f s", time.perf_counter() - t0)
         result = check_picks(scene, settings)
@@ -237,6 +303,8 @@ def run(args: argparse.Namespace) -> int:
         print_summary(result, file=say)
         if args.out and not to_stdout:
             print(f"wrote {args.out}", file=say)
+        if args.poses_out:
+            print(f"wrote {args.poses_out}", file=say)
         if args.rrd:
             print(f"wrote {args.rrd}; look at it with: rerun {args.rrd}", file=say)
     return 0
@@ -273,7 +341,8 @@ def print_summary(result, *, file=None) -> None:
         )
     else:
         say(f"bin: mesh {scene.bin.path}")
-    say(f"poses: {scene.poses_path} ({len(scene.instances)} instances, units {scene.units})")
+    where = "located in the scan" if scene.poses_path == "<located>" else scene.poses_path
+    say(f"poses: {where} ({len(scene.instances)} instances, units {scene.units})")
     picked = {i: n + 1 for n, i in enumerate(result.order)}
     rows = [*result.order, *(i for i in range(len(scene.instances)) if i not in picked)]
     width = max([8, *(len(i.id) for i in scene.instances)])

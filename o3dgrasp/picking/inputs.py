@@ -24,7 +24,7 @@ from ..errors import InvalidInputError, SourceError
 from ..results.picking import BinGeometry, BinScene, InstanceGrasps
 from ..settings import UNITS_TO_MM, check_units
 
-__all__ = ["box_bin", "load_scene", "parse_bin", "read_grasps", "read_scan"]
+__all__ = ["box_bin", "load_scene", "located_scene", "parse_bin", "read_grasps", "read_scan"]
 
 #: Fewer scan points than this describe no bin.
 MIN_SCAN_POINTS = 100
@@ -246,22 +246,41 @@ def load_scene(
         key = os.path.realpath(e.grasps_path)
         if key not in cache:
             cache[key] = read_grasps(e.grasps_path, grippers=grippers)
-        g = cache[key]
-        instances.append(
-            InstanceGrasps(
-                e.id,
-                g.part,
-                e.world_from_object,
-                g.path,
-                g.grippers,
-                g.gripper_index,
-                g.rank,
-                g.score,
-                g.object_from_tcp,
-                g.pads_on,
-                g.holds,
-            )
-        )
+        instances.append(_instance(e.id, e.world_from_object, cache[key]))
     if isinstance(bin, str):
         bin = parse_bin(bin, units=units)
     return BinScene(points, tuple(instances), units, bin, str(scan), str(poses))
+
+
+def located_scene(
+    scan_mm: np.ndarray,
+    scan_path: str,
+    located,
+    grasps: dict[str, GraspsFile],
+    *,
+    bin: BinGeometry | None,
+    poses_path: str,
+) -> BinScene:
+    """The scene of the instances ``locate`` found (``pick --grasps``): *grasps* holds each
+    part's grasps JSON read back, by its path."""
+    instances = tuple(
+        _instance(i.id, i.world_from_object, grasps[located.parts[i.part_index].grasps_path])
+        for i in located.instances
+    )
+    return BinScene(scan_mm, instances, located.units, bin, scan_path, poses_path)
+
+
+def _instance(ident: str, world_from_object: np.ndarray, g: GraspsFile) -> InstanceGrasps:
+    return InstanceGrasps(
+        ident,
+        g.part,
+        world_from_object,
+        g.path,
+        g.grippers,
+        g.gripper_index,
+        g.rank,
+        g.score,
+        g.object_from_tcp,
+        g.pads_on,
+        g.holds,
+    )

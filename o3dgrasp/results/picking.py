@@ -195,6 +195,8 @@ class BinScene:
     bin: BinGeometry | None = None
     scan_path: str = "<memory>"
     poses_path: str = "<memory>"
+    """``POSES.json``; ``<memory>`` for a scene built by the API, ``<located>`` for the
+    instances ``pick --grasps`` located."""
 
     @property
     def files(self) -> tuple[str, ...]:
@@ -205,7 +207,7 @@ class BinScene:
             files += [inst.grasps_path, inst.part.path, *(f for g in inst.grippers for f in g.files)]
         if self.bin is not None and self.bin.path:
             files.append(self.bin.path)
-        return tuple(f for f in dict.fromkeys(files) if f and f != "<memory>")
+        return tuple(f for f in dict.fromkeys(files) if f and not f.startswith("<"))
 
 
 @dataclass(frozen=True, slots=True)
