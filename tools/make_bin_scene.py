@@ -3,6 +3,7 @@
     python tools/make_bin_scene.py samples/bin                      # the demo bin (six cases)
     python tools/make_bin_scene.py /tmp/bin --random 10 --seed 3    # ten random parts in layers
     python tools/make_bin_scene.py /tmp/bin --pose-error-mm 0.5 --pose-error-deg 0.3
+    python tools/make_bin_scene.py /tmp/locate --sheet 10 --seed 3   # for o3dgrasp locate
 
 Sample parts (samples/parts/*.stl) are dropped into a 450 x 330 x 150 mm box one after
 another at their spots and yaws, each lowered until it rests on what lies below, so that
@@ -13,6 +14,14 @@ hexagon leaning on the wall and a free L-bracket.  The bin is scanned from strai
 the poses go to POSES.json (optionally with errors), and each part's grasps are made with
 o3dgrasp's API (generate_grasps, document_bytes), with paths relative to the folder.
 Deterministic for a seed.  Prints the command that checks the scene.
+
+--sheet N writes a scene for ``o3dgrasp locate`` instead (o3dgrasp.testing.sheet_bins):
+N sheet-metal parts (the sample parts and a Z-bracket, a U-channel, a notched plate and a
+washer) dropped in layers at random spots, yaws and tilts, some upside down, brackets on
+either flange; scanned by a pinhole sensor 1 m above the bin's centre (noise along the
+rays, no return at grazing incidence, outliers); the scan, the part files and TRUTH.json
+(poses and visible fractions).  --pixel-size, --grid, --max-grasps, --gripper, --density
+and the pose errors do not apply to it.
 """
 
 from __future__ import annotations
@@ -31,6 +40,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("folder", type=Path, help="where to write the scene (made if missing)")
     parser.add_argument(
         "--random", type=int, metavar="N", help="N random parts instead of the demo"
+    )
+    parser.add_argument(
+        "--sheet",
+        type=int,
+        metavar="N",
+        help="a scene for o3dgrasp locate: N sheet-metal parts, pinhole scan, TRUTH.json",
+    )
+    parser.add_argument(
+        "--max-tilt",
+        type=float,
+        default=20.0,
+        metavar="DEG",
+        help="--sheet: largest tilt of a part (default 20)",
+    )
+    parser.add_argument(
+        "--spacing",
+        type=float,
+        default=1.0,
+        metavar="MM",
+        help="--sheet: pixel spacing on the bin's floor (default 1)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -64,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
         help="scan file name; .npy (float32) or a point-cloud suffix",
     )
     args = parser.parse_args(argv)
+    if args.sheet:
+        return _sheet_scene(args)
 
     from o3dgrasp.settings import Settings
     from o3dgrasp.testing import bins
@@ -95,6 +126,25 @@ def main(argv: list[str] | None = None) -> int:
         f"check it: o3dgrasp pick --scene {written['scan']} --poses {written['poses']} "
         f"--bin 0,0,0,{x:g},{y:g},{z:g}"
     )
+    return 0
+
+
+def _sheet_scene(args) -> int:
+    """Write the --sheet scene (o3dgrasp.testing.sheet_bins) and list its instances."""
+    from o3dgrasp.testing import sheet_bins
+
+    parts = sheet_bins.sheet_layout(args.sheet, seed=args.seed, max_tilt_deg=args.max_tilt)
+    sensor = sheet_bins.default_sensor()
+    scan = sheet_bins.pinhole_scan(
+        parts, sensor_mm=sensor, spacing_mm=args.spacing, noise_mm=args.noise, seed=args.seed
+    )
+    visible = sheet_bins.visible_fractions(parts, sensor_mm=sensor)
+    written = sheet_bins.write_locate_scene(
+        args.folder, parts, scan, sensor_mm=sensor, visible=visible, scan_name=args.scan_name
+    )
+    for p, f in zip(parts, visible, strict=True):
+        print(f"{p.id:<20} {p.name:<18} visible {f:5.3f}  {p.role}")
+    print(f"{len(scan)} scan points; wrote {', '.join(str(p) for p in written.values())}")
     return 0
 
 

@@ -11,7 +11,11 @@ Not part of the pipeline: the tests, ``tools/make_samples.py`` and
 * :mod:`~o3dgrasp.testing.scans`: synthetic one-sided scans of a mesh, and how a scan's
   grasps agree with the CAD part's;
 * :mod:`~o3dgrasp.testing.bins`: synthetic filled bins (sample parts dropped into a box,
-  scanned from above) for ``o3dgrasp pick``.
+  scanned from above) for ``o3dgrasp pick``;
+* :mod:`~o3dgrasp.testing.sheet_bins`: bins of sheet-metal parts in layers with known
+  poses, a pinhole scan, visible fractions and ``TRUTH.json``, for ``o3dgrasp locate``;
+* :mod:`~o3dgrasp.testing.locating_score`: a located pose's error (surface to surface)
+  and the matching of reported instances to the true ones (recall, precision).
 
 Extruding a polygon (every part with a hole or a bent profile) triangulates its caps with
 mapbox-earcut, which only the ``testing`` extra installs

@@ -12,9 +12,16 @@ Frames (right-handed, millimetres):
   bottom face lies on z = 0 and hole or slot positions are given in that frame;
 * :func:`hexagon_plate` is centred on the origin in x, y (flats parallel to the x
   axis) with z in ``[0, t]``;
-* bent parts (:func:`l_bracket`, :func:`ribbed_plate`, :func:`card_guide`) are
-  profiles in the x-z plane extruded along +y from y = 0 to y = length
-  (:func:`~o3dgrasp.testing.meshes.extrude_profile`).
+* :func:`notched_plate` spans ``[0, w] x [0, h]`` less its notch; :func:`washer` is
+  centred on the origin in x, y, z in ``[0, t]``;
+* bent parts (:func:`l_bracket`, :func:`z_bracket`, :func:`u_channel`,
+  :func:`ribbed_plate`, :func:`card_guide`) are profiles in the x-z plane extruded along
+  +y from y = 0 to y = length (:func:`~o3dgrasp.testing.meshes.extrude_profile`).
+
+The sheet-metal shapes of the bin scenes (:mod:`~o3dgrasp.testing.sheet_bins`) add
+:func:`z_bracket` (bent twice), :func:`u_channel`, :func:`notched_plate` (no symmetry at
+all: a corner notch and two holes of different sizes) and :func:`washer` (continuous
+symmetry about its axis, up to its polygon's corners).
 
 All but :func:`narrow_strip` extrude a polygon, which needs mapbox-earcut
 (``pip install 'o3dgrasp[testing]'``).
@@ -39,15 +46,20 @@ from .meshes import (
 
 __all__ = [
     "DEFAULT_HEXAGON_HOLES",
+    "DEFAULT_NOTCHED_HOLES",
     "DEFAULT_PLATE_HOLES",
     "DEFAULT_SLOTS",
     "card_guide",
     "hexagon_plate",
     "l_bracket",
     "narrow_strip",
+    "notched_plate",
     "plate_with_holes",
     "rect_plate_with_slots",
     "ribbed_plate",
+    "u_channel",
+    "washer",
+    "z_bracket",
 ]
 
 #: Holes ``(x_mm, y_mm, diameter_mm)`` of the default 300 x 200 benchmark plate:
@@ -352,3 +364,171 @@ def narrow_strip(*, size_xy=(300.0, 25.0), thickness_mm: float = 2.0) -> Mesh:
     t = _checks.positive("thickness_mm", thickness_mm)
     size = np.array([s[0], s[1], t])
     return box(size, center=0.5 * size)
+
+
+def z_bracket(
+    *,
+    length_mm: float = 120.0,
+    bottom_mm: float = 60.0,
+    top_mm: float = 40.0,
+    height_mm: float = 45.0,
+    thickness_mm: float = 2.5,
+) -> Mesh:
+    """A Z-bracket: a sheet bent twice, flanges pointing opposite ways.
+
+    The bottom flange lies on z in ``[0, t]`` for x in ``[0, bottom]``; the web stands up
+    at x in ``[bottom - t, bottom]`` to z = height; the top flange runs on at z in
+    ``[height - t, height]`` to x = ``bottom - t + top``.  Extruded along y in
+    ``[0, length]``; sharp (unradiused) bends.  With ``bottom_mm != top_mm`` the part has
+    no symmetry that maps it onto itself (it rests on either flange, distinguishably).
+
+    Parameters
+    ----------
+    length_mm, bottom_mm, top_mm, height_mm, thickness_mm : float, optional
+        Dimensions in mm; flanges and height must exceed twice the thickness.
+
+    Returns
+    -------
+    vertices_mm : (N, 3) float64
+    triangles : (M, 3) int64
+    """
+    t = _checks.positive("thickness_mm", thickness_mm)
+    b = _checks.positive("bottom_mm", bottom_mm)
+    f = _checks.positive("top_mm", top_mm)
+    h = _checks.positive("height_mm", height_mm)
+    if min(b, f, h) <= 2 * t:
+        raise InvalidInputError(
+            f"bottom_mm ({b}), top_mm ({f}) and height_mm ({h}) must exceed "
+            f"2 thickness_mm ({2 * t})"
+        )
+    end = b - t + f
+    profile = [
+        (0.0, 0.0),
+        (b, 0.0),
+        (b, h - t),
+        (end, h - t),
+        (end, h),
+        (b - t, h),
+        (b - t, t),
+        (0.0, t),
+    ]
+    return extrude_profile(profile, length_mm=length_mm)
+
+
+def u_channel(
+    *,
+    length_mm: float = 180.0,
+    width_mm: float = 60.0,
+    height_mm: float = 30.0,
+    thickness_mm: float = 2.0,
+) -> Mesh:
+    """A U-channel: a base on z in ``[0, t]`` spanning x in ``[0, width]`` and two walls up
+    to z = height at its edges; extruded along y in ``[0, length]``, sharp bends.
+
+    Mirror symmetric (x about ``width / 2``, y about ``length / 2``), so half a turn about
+    the z axis through its centre maps it onto itself.
+
+    Parameters
+    ----------
+    length_mm, width_mm, height_mm, thickness_mm : float, optional
+        Dimensions in mm; width and height must exceed twice the thickness.
+
+    Returns
+    -------
+    vertices_mm : (N, 3) float64
+    triangles : (M, 3) int64
+    """
+    t = _checks.positive("thickness_mm", thickness_mm)
+    w = _checks.positive("width_mm", width_mm)
+    h = _checks.positive("height_mm", height_mm)
+    if min(w, h) <= 2 * t:
+        raise InvalidInputError(
+            f"width_mm ({w}) and height_mm ({h}) must exceed 2 thickness_mm ({2 * t})"
+        )
+    profile = [(0.0, 0.0), (w, 0.0), (w, h), (w - t, h), (w - t, t), (t, t), (t, h), (0.0, h)]
+    return extrude_profile(profile, length_mm=length_mm)
+
+
+#: Holes ``(x_mm, y_mm, diameter_mm)`` of the default notched plate: two sizes.
+DEFAULT_NOTCHED_HOLES: tuple[tuple[float, float, float], ...] = (
+    (40.0, 35.0, 22.0),
+    (100.0, 62.0, 10.0),
+)
+
+
+def notched_plate(
+    size_xy=(160.0, 100.0),
+    *,
+    notch_xy=(45.0, 30.0),
+    thickness_mm: float = 2.0,
+    holes=DEFAULT_NOTCHED_HOLES,
+    segments: int = 48,
+) -> Mesh:
+    """A rectangular sheet with a rectangular notch cut from its ``(w, h)`` corner and round
+    holes: no rotation or mirror maps it onto itself (so an upside-down instance is
+    distinguishable from one the right way up).
+
+    Parameters
+    ----------
+    size_xy : (2,) float, optional
+        Width and height in mm: the plate spans ``[0, w] x [0, h]``, z in ``[0, t]``.
+    notch_xy : (2,) float, optional
+        Notch width and height, cut from the corner at ``(w, h)``.
+    thickness_mm : float, optional
+        Sheet thickness.
+    holes : sequence of (x_mm, y_mm, diameter_mm), optional
+        Round holes in plate coordinates (default :data:`DEFAULT_NOTCHED_HOLES`).
+    segments : int, optional
+        Corners per hole.
+
+    Returns
+    -------
+    vertices_mm : (N, 3) float64
+    triangles : (M, 3) int64
+    """
+    w, h = positive_vector("size_xy", size_xy, 2)
+    nx, ny = positive_vector("notch_xy", notch_xy, 2)
+    if nx >= w or ny >= h:
+        raise InvalidInputError(f"notch_xy ({nx}, {ny}) must be smaller than size_xy ({w}, {h})")
+    outer = [(0.0, 0.0), (w, 0.0), (w, h - ny), (w - nx, h - ny), (w - nx, h), (0.0, h)]
+    return extrude_polygon(
+        outer, _circle_holes(holes, segments=segments), thickness_mm=thickness_mm
+    )
+
+
+def washer(
+    *,
+    outer_diameter_mm: float = 80.0,
+    inner_diameter_mm: float = 30.0,
+    thickness_mm: float = 2.0,
+    segments: int = 96,
+) -> Mesh:
+    """A flat washer (a disc with a concentric hole), centred on the origin, z in ``[0, t]``.
+
+    Symmetric under any turn about the z axis and half a turn about any horizontal axis
+    through its mid-plane, up to its ``segments``-gon corners: the outer rim deviates
+    from the circle by ``r (1 - cos(pi / segments))`` (0.02 mm at the defaults).
+
+    Parameters
+    ----------
+    outer_diameter_mm, inner_diameter_mm : float, optional
+        Diameters in mm; the inner one must be smaller.
+    thickness_mm : float, optional
+        Sheet thickness.
+    segments : int, optional
+        Corners of both circles.
+
+    Returns
+    -------
+    vertices_mm : (N, 3) float64
+    triangles : (M, 3) int64
+    """
+    d_out = _checks.positive("outer_diameter_mm", outer_diameter_mm)
+    d_in = _checks.positive("inner_diameter_mm", inner_diameter_mm)
+    if d_in >= d_out:
+        raise InvalidInputError(
+            f"inner_diameter_mm ({d_in}) must be smaller than outer_diameter_mm ({d_out})"
+        )
+    outer = circle((0.0, 0.0), d_out, segments=segments)
+    inner = circle((0.0, 0.0), d_in, segments=segments)
+    return extrude_polygon(outer, [inner], thickness_mm=thickness_mm)

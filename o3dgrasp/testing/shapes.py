@@ -30,9 +30,13 @@ from .parts import (
     hexagon_plate,
     l_bracket,
     narrow_strip,
+    notched_plate,
     plate_with_holes,
     rect_plate_with_slots,
     ribbed_plate,
+    u_channel,
+    washer,
+    z_bracket,
 )
 
 __all__ = [
@@ -48,6 +52,7 @@ __all__ = [
     "hexagon_plate",
     "l_bracket",
     "narrow_strip",
+    "notched_plate",
     "plate_with_holes",
     "random_rigid_transform",
     "rect_plate_with_slots",
@@ -56,4 +61,7 @@ __all__ = [
     "ribbed_plate",
     "stadium",
     "transform_vertices",
+    "u_channel",
+    "washer",
+    "z_bracket",
 ]
