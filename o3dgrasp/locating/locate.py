@@ -18,6 +18,7 @@ Regions that no instance explains are reported as such.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -42,8 +43,8 @@ from .scene import (
     plane_area,
     read_scene,
 )
-from .search import COARSE_MM, face_hypotheses, refine, region_frame
-from .verify import MAX_THROUGH, check_pose, explained_pixels
+from .search import COARSE_MM, face_hypotheses, refine, refine_surface, region_frame
+from .verify import MAX_CONTINUED, MAX_THROUGH, check_outline, check_pose, explained_pixels
 
 __all__ = ["locate_parts"]
 
@@ -209,6 +210,7 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     if not kept:
         return None
     refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
+    refined = [_surface_fit(scene, models[h.model_index], h, settings, up) for h in refined]
     final = rank(refined, stride_samples=0)
     # Within one placement the pixels cannot tell poses a pixel apart; the fine alignment's
     # fit to the scan's points can.
@@ -235,6 +237,11 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
         or region_seen < MIN_REGION_EXPLAINED
     ):
         return None
+    continued, _ = check_outline(scene, models[top.model_index].faces[top.face_index],
+                                 top.world_from_object, step_mm=settings.step_mm)  # fmt: skip
+    _log.debug("outline continues on the plane at %.2f of its judged points", continued)
+    if continued > MAX_CONTINUED:
+        return None
     # Most of what it confirms must be new: not a part already found.
     if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
         return None
@@ -246,6 +253,22 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
         if rival and not _same_placement(models, top, h, mm=NEAR_PLACEMENT_MM):
             return None
     return top.model_index, top.world_from_object, check
+
+
+def _surface_fit(scene, model: PartModel, h, settings: LocateSettings, up):
+    """*h* refined in 3-D on the samples the scan sees (bent parts only: a flat part's
+    outline fit is the better one)."""
+    if not model.bent:
+        return h
+    pose = h.world_from_object
+    for _ in range(2):  # the samples the scan could see, again at the pose found
+        check = check_pose(scene, model, pose, tolerance_mm=settings.tolerance_mm, up=up,
+                           mask=True)  # fmt: skip
+        samples = model.samples_mm[check.uncovered_mask]
+        if len(samples) < 50:
+            break
+        pose = refine_surface(scene, samples[:: max(1, len(samples) // 6000)], pose)
+    return dataclasses.replace(h, world_from_object=pose)
 
 
 def _diameter(points_2d: np.ndarray) -> float:

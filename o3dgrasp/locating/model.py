@@ -23,7 +23,7 @@ import numpy as np
 from .._open3d import import_open3d
 from ..part import Part
 
-__all__ = ["Face", "PartModel", "build_model"]
+__all__ = ["Face", "PartModel", "bilinear", "build_model"]
 
 #: A face must cover at least this share of the part's largest face.
 MIN_FACE_SHARE = 0.2
@@ -58,6 +58,15 @@ class Face:
         m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = self.u, self.v, self.normal, self.origin_mm
         return m
 
+    def sdf(self) -> tuple[np.ndarray, float, float]:
+        """Signed distance to the face's outline on a fine grid (negative on material, mm),
+        the grid's corner (face coordinates: u and v of cell (0, 0)'s corner) and its cell."""
+        cached = self._masks.get("sdf")
+        if cached is None:
+            cached = _signed_distance(self)
+            self._masks["sdf"] = cached
+        return cached
+
     def mask(self, cell_mm: float, size: int) -> np.ndarray:
         """The face's material on a ``size x size`` grid of *cell_mm* cells, the origin at the
         centre of cell ``(size // 2, size // 2)``; row ~ v, column ~ u; the share of each
@@ -80,6 +89,12 @@ class PartModel:
     sample_area_mm2: float
     extent_mm: float
     scene: object = field(repr=False, compare=False)
+
+    @property
+    def bent(self) -> bool:
+        """Whether the part's faces are not all parallel (a bracket, a channel)."""
+        n = np.array([f.normal for f in self.faces])
+        return bool(len(n) > 1 and np.abs(n @ n[0]).min() < 0.9)
 
     def distance_mm(self, points_object_mm: np.ndarray) -> np.ndarray:
         """Distance of object-frame points to the part's surface."""
@@ -194,6 +209,45 @@ def _raster(tri_uv: np.ndarray, cell_mm: float, size: int) -> np.ndarray:
     return coarse / (sub * sub)
 
 
+#: The fine signed-distance field of a face: cell and margin, mm.
+SDF_CELL_MM = 0.5
+SDF_MARGIN_MM = 12.0
+
+
+def _signed_distance(face: Face) -> tuple[np.ndarray, float, float]:
+    import cv2
+
+    cell = SDF_CELL_MM
+    size = 2 * math.ceil((face.radius_mm + SDF_MARGIN_MM) / cell) + 1
+    material = (face.mask(cell, size) >= 0.5).astype(np.uint8)
+    outside = cv2.distanceTransform(1 - material, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    inside = cv2.distanceTransform(material, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    sdf = ((outside - inside) * cell).astype(np.float64)
+    # A cell's distance is to the nearest cell centre of the other kind: half a cell more
+    # than to the boundary between them.
+    sdf = np.where(sdf > 0, sdf - 0.5 * cell, sdf + 0.5 * cell)
+    return sdf, -(size // 2 + 0.5) * cell, cell
+
+
 def face_cell(face: Face, cell_mm: float) -> int:
     """The grid size (odd) that holds the face at any turn."""
     return 2 * math.ceil(face.radius_mm / cell_mm + 1.5) + 1
+
+
+def bilinear(field: np.ndarray, rc: np.ndarray, cell: float):
+    """The bilinear interpolant of *field* at fractional (row, col) *rc* (cell-centre
+    units), and its gradient per mm along (x = col, y = row)."""
+    h, w = field.shape
+    r = np.clip(rc[:, 0], 0.0, h - 1.000001)
+    c = np.clip(rc[:, 1], 0.0, w - 1.000001)
+    r0, c0 = r.astype(np.int64), c.astype(np.int64)
+    fr, fc = r - r0, c - c0
+    flat = field.ravel()
+    i = r0 * w + c0
+    f00, f01, f10, f11 = flat[i], flat[i + 1], flat[i + w], flat[i + w + 1]
+    top = f00 + fc * (f01 - f00)
+    bottom = f10 + fc * (f11 - f10)
+    value = top + fr * (bottom - top)
+    d_col = ((1 - fr) * (f01 - f00) + fr * (f11 - f10)) / cell
+    d_row = (bottom - top) / cell
+    return value, d_col, d_row

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft
 
-from .model import Face, face_cell
+from .model import Face, bilinear, face_cell
 from .scene import Region, ScanScene, neighbour_slices
 
 __all__ = ["Hypothesis", "RegionFrame", "face_hypotheses", "refine", "region_frame"]
@@ -291,55 +291,8 @@ def _align_edges(edges_2d: np.ndarray, face: Face, angle: float, shift: np.ndarr
     return theta, t
 
 
-#: The fine signed-distance field of a face: cell and margin, mm.
-_SDF_CELL_MM = 0.5
-_SDF_MARGIN_MM = 12.0
 #: The fine alignment uses at most about this many points near the outline.
 _MAX_FIT_POINTS = 4000
-
-
-def _face_sdf(face: Face):
-    """Signed distance to the face's outline on a fine grid (negative on material), its
-    gradient, and the grid's corner (face coordinates, mm); cached on the face."""
-    cached = face._masks.get("sdf")
-    if cached is not None:
-        return cached
-    import cv2
-
-    cell = _SDF_CELL_MM
-    size = 2 * math.ceil((face.radius_mm + _SDF_MARGIN_MM) / cell) + 1
-    mask = face.mask(cell, size) >= 0.5
-    material = mask.astype(np.uint8)
-    outside = cv2.distanceTransform(1 - material, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    inside = cv2.distanceTransform(material, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    sdf = ((outside - inside) * cell).astype(np.float64)
-    # A cell's distance is to the nearest cell centre of the other kind: half a cell more
-    # than to the boundary between them.
-    sdf = np.where(sdf > 0, sdf - 0.5 * cell, sdf + 0.5 * cell)
-    gy, gx = np.gradient(sdf, cell)
-    corner = -(size // 2 + 0.5) * cell  # face coordinates of the grid's (0, 0) corner
-    cached = (sdf, gx, gy, corner, cell)
-    face._masks["sdf"] = cached
-    return cached
-
-
-def _bilinear(field: np.ndarray, rc: np.ndarray, cell: float):
-    """The bilinear interpolant of *field* at fractional (row, col) *rc* (cell-centre
-    units), and its gradient per mm along (x = col, y = row)."""
-    h, w = field.shape
-    r = np.clip(rc[:, 0], 0.0, h - 1.000001)
-    c = np.clip(rc[:, 1], 0.0, w - 1.000001)
-    r0, c0 = r.astype(np.int64), c.astype(np.int64)
-    fr, fc = r - r0, c - c0
-    flat = field.ravel()
-    i = r0 * w + c0
-    f00, f01, f10, f11 = flat[i], flat[i + 1], flat[i + w], flat[i + w + 1]
-    top = f00 + fc * (f01 - f00)
-    bottom = f10 + fc * (f11 - f10)
-    value = top + fr * (bottom - top)
-    d_col = ((1 - fr) * (f01 - f00) + fr * (f11 - f10)) / cell
-    d_row = (bottom - top) / cell
-    return value, d_col, d_row
 
 
 def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarray):
@@ -349,14 +302,14 @@ def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarra
     Returns the turn, the shift and the mean loss at the finest width."""
     from scipy.optimize import minimize
 
-    sdf, _, _, corner, cell = _face_sdf(face)
+    sdf, corner, cell = face.sdf()
     pts = np.concatenate([frame.raw_on_2d, frame.raw_through_2d])
     sign = np.concatenate([np.ones(len(frame.raw_on_2d)), -np.ones(len(frame.raw_through_2d))])
     if len(frame.raw_on_2d) < 20:
         return theta, shift, math.inf
 
     def at(q):
-        return _bilinear(sdf, (q[:, ::-1] - corner) / cell - 0.5, cell)
+        return bilinear(sdf, (q[:, ::-1] - corner) / cell - 0.5, cell)
 
     x = np.array([theta, shift[0], shift[1]], np.float64)
     mean_loss = math.inf
@@ -412,3 +365,55 @@ def _pose(frame: RegionFrame, object_from_face: np.ndarray, theta: float, shift)
     turn[:2, 3] = shift
     face_from_object = np.linalg.inv(object_from_face)
     return frame.world_from_plane() @ turn @ face_from_object
+
+
+#: The point-to-plane ICP's pairing radius, step by step, mm.
+_ICP_RADII_MM = (8.0, 8.0, 6.0, 6.0, 5.0, 4.0, 4.0, 3.0, 3.0, 2.0, 2.0, 1.5, 1.5, 1.0, 1.0, 1.0)
+
+
+def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: np.ndarray,
+                   *, iterations: int = len(_ICP_RADII_MM)) -> np.ndarray:  # fmt: skip
+    """Point-to-plane ICP of the part's surface samples that the scan sees, onto the range
+    image's points and normals, in 3-D.
+
+    For a bent part (a bracket, a channel) the faces at an angle fix what one face's
+    outline leaves loose (a channel's floor is bounded by its own flanges, covering its
+    edges).  Each step pairs every sample with the nearest seen pixel within a radius that
+    shrinks from 8 to 1 mm and solves the linearised least squares with a small damping
+    (a flat part leaves its in-plane motion to the damping: it does not slide).
+    """
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    pose = world_from_object.copy()
+    x = samples_mm @ pose[:3, :3].T + pose[:3, 3]
+    lo, hi = x.min(axis=0) - 5.0, x.max(axis=0) + 5.0
+    near = np.flatnonzero(scene.valid & ~scene.bin_mask)
+    q = scene.points[near]
+    keep = np.all((q >= lo) & (q <= hi), axis=1) & np.isfinite(scene.normals[near, 0])
+    target, normals = q[keep], scene.normals[near[keep]]
+    if len(target) < 50:
+        return pose
+    tree = cKDTree(target)
+    for radius in _ICP_RADII_MM[:iterations]:
+        x = samples_mm @ pose[:3, :3].T + pose[:3, 3]
+        d, idx = tree.query(x, distance_upper_bound=radius)
+        ok = np.isfinite(d)
+        if ok.sum() < 30:
+            break
+        p, qq, n = x[ok], target[idx[ok]], normals[idx[ok]]
+        centre = p.mean(axis=0)
+        pc = p - centre
+        a = np.concatenate([np.cross(pc, n), n], axis=1)
+        r = np.einsum("ij,ij->i", qq - p, n)
+        ata = a.T @ a
+        damping = 1e-4 * np.trace(ata) / 6.0 + 1e-9
+        step = np.linalg.solve(ata + damping * np.eye(6), a.T @ r)
+        turn = Rotation.from_rotvec(step[:3]).as_matrix()
+        move = np.eye(4)
+        move[:3, :3] = turn
+        move[:3, 3] = centre + step[3:] - turn @ centre
+        pose = move @ pose
+        if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-4:
+            break
+    return pose

@@ -25,10 +25,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import PartModel
+from .model import Face, PartModel, bilinear
 from .scene import ScanScene
 
-__all__ = ["Check", "check_pose", "explained_pixels"]
+__all__ = ["Check", "check_outline", "check_pose", "explained_pixels"]
+
+#: The outline is checked this far outside it, mm.
+OUTLINE_OFFSET_MM = 2.0
+#: A pose whose outline runs through more than this share of continuing surface (where
+#: it is not covered and not at a hole or edge) is wrong: the part would end mid-surface.
+MAX_CONTINUED = 0.2
 
 #: Samples whose normal is further than this from the sensor's ray do not count, degrees.
 FACING_DEG = 75.0
@@ -50,6 +56,7 @@ class Check:
     through_mm2: float
     visible_fraction: float
     seen_pixels: np.ndarray
+    uncovered_mask: np.ndarray | None = None
 
     @property
     def score(self) -> float:
@@ -60,7 +67,7 @@ class Check:
 
 def check_pose(
     scene: ScanScene, model: PartModel, world_from_object: np.ndarray, *, tolerance_mm: float,
-    up: np.ndarray, stride: int = 1,
+    up: np.ndarray, stride: int = 1, mask: bool = False,
 ) -> Check:  # fmt: skip
     """Check one pose against the scan (*stride* > 1: every stride-th sample, for ranking)."""
     rot, shift = world_from_object[:3, :3], world_from_object[:3, 3]
@@ -96,7 +103,48 @@ def check_pose(
         through_mm2=float(farther.sum() + solid) * area,
         visible_fraction=visible,
         seen_pixels=np.unique(flat[seen & (flat >= 0)]),
+        uncovered_mask=_per_sample(facing, uncovered) if mask else None,
     )
+
+
+def _per_sample(facing: np.ndarray, among_facing: np.ndarray) -> np.ndarray:
+    """Per sample: facing the sensor and *among_facing* (a mask over the facing ones)."""
+    out = np.zeros(len(facing), bool)
+    out[np.flatnonzero(facing)[among_facing]] = True
+    return out
+
+
+def check_outline(
+    scene: ScanScene, face: Face, world_from_object: np.ndarray, *, step_mm: float
+) -> tuple[float, int]:
+    """The posed face's outline against the scan just outside it.
+
+    At :data:`OUTLINE_OFFSET_MM` outside each outline point (along the outline's normal in
+    the face's plane) the sensor must see something farther (a step down: the part's edge
+    is there) or nearer (something covers the edge); the face's own plane continuing
+    there means the pose is wrong.  Returns the share of outline points where the plane
+    continues (of those not covered and with data) and the count of step-down points.
+    """
+    sdf, corner, cell = face.sdf()
+    uv = face.outline_uv[:: max(1, len(face.outline_uv) // 2000)]
+    _, gx, gy = bilinear(sdf, (uv[:, ::-1] - corner) / cell - 0.5, cell)
+    g = np.stack([gx, gy], axis=1)
+    norm = np.linalg.norm(g, axis=1)
+    ok = norm > 0.5
+    out_uv = uv[ok] + OUTLINE_OFFSET_MM * g[ok] / norm[ok, None]
+    frame = world_from_object @ face.frame
+    local = np.concatenate([out_uv, np.zeros((len(out_uv), 1))], axis=1)
+    x = local @ frame[:3, :3].T + frame[:3, 3]
+    _, seen_depth, own = scene.image.lookup(x)
+    normal = frame[:3, 2]
+    cos = np.abs(scene.view.directions(x) @ normal)
+    margin = 0.5 * step_mm / np.maximum(cos, 0.2)  # half a step along the normal, as depth
+    with np.errstate(invalid="ignore"):
+        diff = seen_depth - own
+        down = diff > 2.0 * margin
+        continued = np.abs(diff) <= margin
+    judged = int(down.sum() + continued.sum())
+    return (float(continued.sum()) / judged if judged else 0.0), int(down.sum())
 
 
 def explained_pixels(
