@@ -1,0 +1,1 @@
+"""Locating parts in a bin's scan from their CAD."""
