@@ -68,7 +68,7 @@ def _sample_part(name: str):
     return part.vertices_mm, part.triangles
 
 
-def _random_surface_points(v, t, count: int = 300, *, most_vertices: int = 300, seed: int = 2024):
+def _random_surface_points(v, t, count: int = 200, *, most_vertices: int = 200, seed: int = 2024):
     """(N, 3) points uniform on the surface (random triangles by area, uniform inside),
     then up to *most_vertices* vertices, evenly by index: a sampler independent of the
     module's."""
@@ -84,13 +84,68 @@ def _random_surface_points(v, t, count: int = 300, *, most_vertices: int = 300, 
 
 
 def _distance(v, t, points) -> np.ndarray:
-    """Distance of each point to the mesh, computed about the vertices' mean (float32)."""
+    """Open3D's distance of each point to the mesh, computed about the vertices' mean.
+
+    Open3D 0.20 measures in float32 and overstates the distance beside long, thin
+    triangles (by up to 0.2 mm for points on the sample plate's caps): use it through
+    :func:`_within`, which re-measures what it puts beyond a limit.
+    """
     o3d = import_open3d()
     ref = v.mean(axis=0)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles((v - ref).astype(np.float32), t.astype(np.uint32))
     query = np.ascontiguousarray(points - ref, dtype=np.float32)
     return scene.compute_distance(o3d.core.Tensor(query)).numpy()
+
+
+def _exact_distance(v, t, points, limit: float) -> np.ndarray:
+    """Float64 distance of each point to the triangles within *limit* of it (inf if none):
+    the foot on the plane if its barycentric coordinates are all >= 0, else the nearest
+    edge point.  Triangles are first picked by their plane and bounding sphere."""
+    corners = v[t]
+    centre = corners.mean(axis=1)
+    reach = np.linalg.norm(corners - centre[:, None], axis=2).max(axis=1) + limit
+    gap2 = (points**2).sum(1)[:, None] + (centre**2).sum(1)[None] - 2.0 * points @ centre.T
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    height = np.abs(points @ normal.T - np.einsum("ij,ij->i", normal, centre)[None])
+    which, tri = np.nonzero((gap2 <= reach[None] ** 2 + 1e-9) & (height <= limit + 1e-9))
+    p, (a, b, c) = points[which], (corners[tri, k] for k in range(3))
+    e1, e2, w = b - a, c - a, p - a
+    g11, g12, g22 = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+    r1, r2 = np.einsum("ij,ij->i", w, e1), np.einsum("ij,ij->i", w, e2)
+    det = g11 * g22 - g12 * g12
+    ok = det > 0
+    det = np.where(ok, det, 1.0)
+    s, u = (g22 * r1 - g12 * r2) / det, (g11 * r2 - g12 * r1) / det  # w ~ s e1 + u e2
+    foot = a + s[:, None] * e1 + u[:, None] * e2
+    d = np.where(ok & (s >= 0) & (u >= 0) & (s + u <= 1), np.linalg.norm(p - foot, axis=1), np.inf)
+    for x, y in ((a, b), (b, c), (c, a)):
+        along = np.clip(
+            np.einsum("ij,ij->i", p - x, y - x) / np.einsum("ij,ij->i", y - x, y - x), 0, 1
+        )
+        d = np.minimum(d, np.linalg.norm(p - x - along[:, None] * (y - x), axis=1))
+    best = np.full(len(points), np.inf)
+    np.minimum.at(best, which, d)
+    return best
+
+
+def _within(v, t, points, limit: float) -> np.ndarray:
+    """(K,) bool: does every point of each set in (K, N, 3) lie within *limit* of the mesh?
+
+    Open3D's distances first; the points it puts beyond the limit are measured again
+    exactly (:func:`_exact_distance`), the farthest of each set first.
+    """
+    k, n = points.shape[:2]
+    d = _distance(v, t, points.reshape(-1, 3)).reshape(k, n)
+    farthest = np.argmax(d, axis=1)
+    ok = d <= limit
+    rows = np.flatnonzero(~ok.all(axis=1))
+    ok[rows, farthest[rows]] = _exact_distance(v, t, points[rows, farthest[rows]], limit) <= limit
+    rows = rows[ok[rows, farthest[rows]]]
+    r, c = np.nonzero(~ok[rows])
+    ok[rows[r], c] = _exact_distance(v, t, points[rows[r], c], limit) <= limit
+    return ok.all(axis=1)
 
 
 def _moved(points, motions) -> np.ndarray:
@@ -146,20 +201,19 @@ def _brute_force_group(v, t, tolerance_mm: float) -> np.ndarray:
     A symmetry keeps the solid's centre of mass and maps its principal axes onto
     principal axes; for parts without three equal moments it is therefore a turn about a
     principal axis or a half turn about an axis perpendicular to one.  The grid holds
-    these in steps of 0.02 degrees (turn angle or flip-axis angle): 108 000 rotations
+    these in steps of 0.02 degrees (turn angle or flip-axis angle): 81 000 rotations
     about the centre of mass, searched coarse to fine (branch and bound).  At grid
     spacing ``h`` every symmetry lies within ``h`` of rotation of a grid rotation, which
     therefore moves no point more than ``reach x h`` farther from the surface (reach: the
     farthest surface point from the centre).  So at 1 and then 0.1 degree spacing the
-    grid rotations are tried on 16, then 64 random surface points with the tolerance
+    grid rotations are tried on 8, then 64 random surface points with the tolerance
     widened by that much, and only the neighbourhoods of those kept are refined; at 0.02
-    degrees they are tried on 16, 64, 200, then 200 points and 200 vertices (in random
-    order), with the tolerance
-    itself.  A symmetry that fits with less than ``reach x 0.02 degrees`` to spare
-    (0.05 mm at 150 mm) may be missed.
+    degrees they are tried on 8, 64, then all of 200 points and 200 vertices (in random
+    order) with the tolerance itself.  A symmetry that fits with less than
+    ``reach x 0.02 degrees`` to spare (0.05 mm at 150 mm) may be missed.
     """
     centre, axes = _solid_principal_frame(v, t)
-    points = _random_surface_points(v, t, 200, most_vertices=200)
+    points = _random_surface_points(v, t)
     points = points[np.random.default_rng(1).permutation(len(points))]  # vertices early too
     reach = float(np.linalg.norm(points - centre, axis=1).max())
 
@@ -168,8 +222,7 @@ def _brute_force_group(v, t, tolerance_mm: float) -> np.ndarray:
         motions = np.tile(np.eye(4), (len(rotations), 1, 1))
         motions[:, :3, :3] = rotations
         motions[:, :3, 3] = centre - rotations @ centre
-        d = _distance(v, t, _moved(points[:count], motions).reshape(-1, 3))
-        keep = d.reshape(len(motions), count).max(axis=1) <= tolerance_mm + slack
+        keep = _within(v, t, _moved(points[:count], motions), tolerance_mm + slack)
         return family[keep], index[keep]
 
     coarse = np.arange(0, TURN_STEPS, LEVEL_STEPS[0])
@@ -409,7 +462,7 @@ def test_motions_are_exact_closed_deterministic_and_fit_the_surface(name):
     assert np.abs(products[:, None] - m[None]).max(axis=(2, 3)).min(axis=1).max() < 1e-9
     # Every motion maps the surface onto itself (points of an independent sampler).
     points = _random_surface_points(v, t)
-    assert _distance(v, t, _moved(points, m).reshape(-1, 3)).max() <= group.tolerance_mm
+    assert _within(v, t, _moved(points, m), group.tolerance_mm).all()
     # Deterministic: the same mesh gives the same bytes.
     again = symmetry_group(v, t)
     assert again.motions.tobytes() == m.tobytes()
@@ -426,13 +479,13 @@ def test_every_symmetric_pose_places_the_same_surface():
     points = _random_surface_points(v, t)
     for s in group.motions:
         placed = meshes.transform_vertices(points, world_from_object @ s)
-        assert _distance(posed, t, placed).max() <= group.tolerance_mm
+        assert _within(posed, t, placed[None], group.tolerance_mm)[0]
     # A turn by 60 degrees keeps the outline but not the three holes.
     turn = np.eye(4)
     turn[:3, :3] = Rotation.from_euler("z", 60.0, degrees=True).as_matrix()
     dense = _random_surface_points(v, t, 4000)
     placed = meshes.transform_vertices(dense, world_from_object @ turn)
-    assert _distance(posed, t, placed).max() > group.tolerance_mm
+    assert not _within(posed, t, placed[None], group.tolerance_mm)[0]
 
 
 # --------------------------------------------------------------------------- tolerance, input

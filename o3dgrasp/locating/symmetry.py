@@ -218,21 +218,21 @@ def symmetry_group(
     """
     v, tri = _checked_mesh(vertices_mm, triangles)
     area, centre, second = _surface_moments(v, tri)
-    vc = v - centre
     used = np.unique(tri)
-    radius = float(np.linalg.norm(vc[used], axis=1).max())
+    radius = float(np.linalg.norm(v[used] - centre, axis=1).max())
+    surface = _Surface(v - centre, tri, area, used, radius)
     if tolerance_mm is None:
         tol = max(_MIN_TOLERANCE_MM, _TOLERANCE_PER_DIAMETER * 2.0 * radius)
     else:
         tol = _checks.positive("tolerance_mm", tolerance_mm)
-    fit = _Fit(vc, tri, _surface_samples(vc, tri, area, used), tol)
+    fit = _Fit(surface, tol)
 
     moments, axes = np.linalg.eigh(second)  # ascending
     equal = max(moments[2] * _EQUAL_MOMENTS_RTOL, _MOMENT_SLACK * radius * tol)
     gap_low, gap_high = moments[1] - moments[0], moments[2] - moments[1]
     frame_rotations = np.empty((0, 3, 3))
     if moments[2] - moments[0] <= equal:  # three equal: a cube-like body
-        frame = _dominant_normal_frame(vc, tri)
+        frame = _dominant_normal_frame(surface)
         axis, e1 = frame[:, 0], frame[:, 1]
         frame_rotations = frame @ _SIGNED_PERMUTATIONS @ frame.T
     elif min(gap_low, gap_high) <= equal:  # two equal: an axis of turns
@@ -246,7 +246,7 @@ def symmetry_group(
         half_turns = _half_turns(axes.T)
         generators = list(half_turns[fit.fits(half_turns)])
     else:
-        generators, continuous = _axial_generators(fit, vc, tri, area, used, axis, e1, radius)
+        generators, continuous = _axial_generators(fit, surface, axis, e1=e1)
         generators += list(frame_rotations[fit.fits(frame_rotations)])
     # A rotation differing by d (Frobenius) moves no point at the radius by more than d r.
     rotations, accepted = _group(fit, generators, same=tol / radius)
@@ -302,9 +302,18 @@ def _surface_moments(v: np.ndarray, tri: np.ndarray):
     return area, ref + centre_ref, second / (12.0 * total)
 
 
-def _surface_samples(
-    vc: np.ndarray, tri: np.ndarray, area: np.ndarray, used: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True, slots=True)
+class _Surface:
+    """The mesh about its surface centroid, as the candidates and the samples read it."""
+
+    vertices_mm: np.ndarray  # (N, 3) float64, relative to the centroid
+    triangles: np.ndarray  # (M, 3) int64
+    area_mm2: np.ndarray  # (M,) float64
+    used: np.ndarray  # sorted indices of the vertices that triangles use
+    radius_mm: float  # the largest distance of a used vertex from the centroid
+
+
+def _surface_samples(surface: _Surface) -> tuple[np.ndarray, np.ndarray]:
     """(S, 3) points on the surface, spread by area, then triangle centres, then vertices;
     and (S, 3) unit normals of a triangle each lies on.
 
@@ -315,6 +324,7 @@ def _surface_samples(
     moves the hole into solid sheet leaves it inside the material) and vertices (up to
     _MAX_CENTRE_SAMPLES and _MAX_VERTEX_SAMPLES, evenly picked by index).
     """
+    vc, tri, area = surface.vertices_mm, surface.triangles, surface.area_mm2
     quota = _AREA_SAMPLES * area / area.sum()
     counts = np.floor(quota).astype(np.int64)
     rest = _AREA_SAMPLES - int(counts.sum())
@@ -329,16 +339,18 @@ def _surface_samples(
     points = p0 + u[:, None] * (p1 - p0) + w[:, None] * (p2 - p0)
     faces = _evenly(np.flatnonzero(area > 0), _MAX_CENTRE_SAMPLES)
     centres = vc[tri[faces]].mean(axis=1)
-    corners = _evenly(used, _MAX_VERTEX_SAMPLES)
-    # Each vertex takes the normal of the first triangle with area that uses it.
+    corners = _evenly(surface.used, _MAX_VERTEX_SAMPLES)
     normals = np.cross(vc[tri[:, 1]] - vc[tri[:, 0]], vc[tri[:, 2]] - vc[tri[:, 0]])
     normals = np.divide(
         normals, 2.0 * area[:, None], out=np.zeros_like(normals), where=area[:, None] > 0
     )
-    first = np.full(len(vc), -1, dtype=np.int64)
+    # Each vertex takes the normal of the first triangle with area that uses it; one in
+    # degenerate triangles only takes z (any direction serves the ray test).
     with_area = np.flatnonzero(area > 0)
-    first[tri[with_area[::-1]].ravel()] = np.repeat(with_area[::-1], 3)
-    corner_normals = np.where((first[corners] >= 0)[:, None], normals[first[corners]], 0.0)
+    vertex, first = np.unique(tri[with_area].ravel(), return_index=True)
+    normal_of = np.tile([0.0, 0.0, 1.0], (len(vc), 1))
+    normal_of[vertex] = normals[with_area[first // 3]]
+    corner_normals = normal_of[corners]
     return (
         np.vstack([points, centres, vc[corners]]),
         np.vstack([normals[which], normals[faces], corner_normals]),
@@ -358,20 +370,35 @@ class _Fit:
     A moved sample fits when its distance to the mesh is at most the tolerance.  Most
     samples of a true symmetry are settled by a short ray instead of a distance query
     (ten times cheaper): from ``tolerance`` behind the moved point along its moved normal,
-    ``2 tolerance`` long; a hit proves the surface within the tolerance.  The distance is
-    computed only for the samples whose ray misses (near edges), so the test is exactly
+    ``2 tolerance`` long; a hit proves the surface within the tolerance.  The others get
+    ``RaycastingScene.compute_distance``; where it reports more than the tolerance the
+    distance is measured again in float64 (:func:`_point_triangle_distance`), because
+    Open3D 0.20 computes point-triangle distances in float32 and overstates them beside
+    long, thin triangles (a CAD plate's cap fans: up to 0.2 mm for points on the
+    surface).  Per rotation the farthest point is re-measured first; a rotation whose
+    farthest point is truly beyond is rejected without the rest.  So the test is exactly
     the distance test.
     """
 
-    def __init__(self, vc: np.ndarray, tri: np.ndarray, samples, tol: float):
+    def __init__(self, surface: _Surface, tol: float):
         o3d = import_open3d()
         self._o3d = o3d
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
-            o3d.core.Tensor(np.ascontiguousarray(vc, dtype=np.float32)),
-            o3d.core.Tensor(np.ascontiguousarray(tri, dtype=np.uint32)),
+            o3d.core.Tensor(np.ascontiguousarray(surface.vertices_mm, dtype=np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(surface.triangles, dtype=np.uint32)),
         )
-        self._points, self._normals = samples
+        corners = surface.vertices_mm[surface.triangles]  # (M, 3, 3)
+        self._corners = corners
+        # Planes and bounding spheres pick the triangles near a point: matrix products.
+        self._middle = corners.mean(axis=1)
+        self._middle2 = np.einsum("ij,ij->i", self._middle, self._middle)
+        self._reach = np.linalg.norm(corners - self._middle[:, None], axis=2).max(axis=1)
+        normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+        self._normal = normal  # zero for a degenerate triangle: its plane test passes
+        self._offset = np.einsum("ij,ij->i", normal, self._middle)
+        self._points, self._normals = _surface_samples(surface)
         self._quick = _evenly(np.arange(len(self._points)), _QUICK_SAMPLES)
         self.tolerance_mm = tol
 
@@ -389,8 +416,35 @@ class _Fit:
         rest = np.flatnonzero(~near)
         if len(rest):
             query = core.Tensor(np.ascontiguousarray(moved[rest], dtype=np.float32))
-            near[rest] = self._scene.compute_distance(query).numpy() <= tol
+            distance = self._scene.compute_distance(query).numpy()
+            near[rest] = distance <= tol
+            far, distance = rest[distance > tol], distance[distance > tol]
+            if len(far):
+                # The farthest claimed point of each rotation first.
+                order = np.lexsort((-distance, far // len(points)))
+                rows = far[order] // len(points)
+                first = far[order][np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])]
+                near[first] = self._exactly_within(moved[first])
+                rest_far = far[np.isin(far // len(points), first[near[first]] // len(points))]
+                near[rest_far] = self._exactly_within(moved[rest_far])
         return near.reshape(len(rotations), len(points)).all(axis=1)
+
+    def _exactly_within(self, points: np.ndarray) -> np.ndarray:
+        """(P,) bool: is each point within the tolerance of a triangle (float64)?"""
+        tol = self.tolerance_mm
+        out = np.zeros(len(points), dtype=bool)
+        limit2 = (self._reach + tol) ** 2 * (1.0 + 1e-9) + 1e-9
+        chunk = max(1, 4_000_000 // len(self._corners))  # (chunk, M) floats at a time
+        for start in range(0, len(points), chunk):
+            p = points[start : start + chunk]
+            gap2 = np.einsum("ij,ij->i", p, p)[:, None] + self._middle2 - 2.0 * p @ self._middle.T
+            height = np.abs(p @ self._normal.T - self._offset)
+            which, tri = np.nonzero((gap2 <= limit2) & (height <= tol * (1.0 + 1e-9) + 1e-9))
+            d = _point_triangle_distance(p[which], self._corners[tri])
+            best = np.full(len(p), np.inf)
+            np.minimum.at(best, which, d)
+            out[start : start + chunk] = best <= tol
+        return out
 
     def fits(self, rotations: np.ndarray) -> np.ndarray:
         """(K,) bool: does each (3, 3) rotation keep every sample within the tolerance?"""
@@ -401,6 +455,30 @@ class _Fit:
         if len(quick):
             ok[quick] = self._within(rotations[quick], None)
         return ok
+
+
+def _point_triangle_distance(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(P,) distance of each point (P, 3) to its triangle (P, 3, 3), in float64.
+
+    The nearest point is the projection onto the plane when that falls inside the
+    triangle, else the nearest point of one of its edges.
+    """
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    normal = np.cross(b - a, c - a)
+    norm2 = np.einsum("ij,ij->i", normal, normal)
+    inside = norm2 > 0
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("ij,ij->i", np.cross(v - u, points - u), normal) >= 0
+    plane = np.abs(np.einsum("ij,ij->i", points - a, normal)) / np.sqrt(np.maximum(norm2, 1e-300))
+    best = np.where(inside, plane, np.inf)
+    for u, v in ((a, b), (b, c), (c, a)):
+        edge = v - u
+        along = np.einsum("ij,ij->i", points - u, edge) / np.maximum(
+            np.einsum("ij,ij->i", edge, edge), 1e-300
+        )
+        foot = u + np.clip(along, 0.0, 1.0)[:, None] * edge
+        best = np.minimum(best, np.linalg.norm(points - foot, axis=1))
+    return best
 
 
 # --------------------------------------------------------------------------- candidates
@@ -418,36 +496,42 @@ def _half_turns(axes: np.ndarray) -> np.ndarray:
     return 2.0 * np.einsum("ki,kj->kij", axes, axes) - np.eye(3)
 
 
-def _axial_generators(fit, vc, tri, area, used, axis, e1, radius):
-    """Confirmed turns about *axis* and flips perpendicular to it, and the axis if the
-    turns are continuous (else None)."""
+def _axial_generators(
+    fit: _Fit, surface: _Surface, axis: np.ndarray, *, e1: np.ndarray
+) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """Confirmed turns about the unit *axis* and flips perpendicular to it (*e1*: any
+    in-plane direction), and the axis if the turns are continuous (else None)."""
     e1 = e1 - (e1 @ axis) * axis
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(axis, e1)
     probes = _turns(axis, np.radians(_CONTINUOUS_PROBES_DEG))
     if fit.fits(probes).all():
         step = _turns(axis, np.radians([_CONTINUOUS_STEP_DEG]))
-        flip = _half_turns(_farthest_direction(vc, used, axis, fit.tolerance_mm)[None])
+        flip = _half_turns(_farthest_direction(surface, axis, tol=fit.tolerance_mm)[None])
         return [step[0], *flip[fit.fits(flip)]], axis
     folds = np.arange(2, _MAX_FOLD + 1)
     turns = _turns(axis, 2.0 * np.pi / folds)
     fitting = fit.fits(turns)
     order = math.lcm(*folds[fitting].tolist()) if fitting.any() else 1
-    flips = _flip_candidates(vc, tri, area, axis, e1, e2, order, radius)
+    flips = _flip_candidates(surface, e1, e2, order=order)
     if len(flips) == 0:
-        flips = _half_turns(_farthest_direction(vc, used, axis, fit.tolerance_mm)[None])
+        flips = _half_turns(_farthest_direction(surface, axis, tol=fit.tolerance_mm)[None])
     # The largest turns first: each generates its divisors' turns.
     return [*turns[fitting][::-1], *flips[fit.fits(flips)]], None
 
 
-def _flip_candidates(vc, tri, area, axis, e1, e2, order, radius) -> np.ndarray:
-    """(K, 3, 3) half turns about in-plane axes that include every flip of the surface.
+def _flip_candidates(
+    surface: _Surface, e1: np.ndarray, e2: np.ndarray, *, order: int
+) -> np.ndarray:
+    """(K, 3, 3) half turns about axes in the plane of the unit *e1*, *e2* that include
+    every flip of the surface.
 
     From the complex moments ``M_k`` of the in-plane coordinates (module docstring); only
-    orders k that are multiples of the turn order can be non-zero.
+    orders k that are multiples of the turn *order* can be non-zero.
     """
+    vc, tri, area = surface.vertices_mm, surface.triangles, surface.area_mm2
     ks = [k for k in range(order, max(_MAX_FOLD, order) + 1, order) if k >= 2]
-    z = (vc @ e1 + 1j * (vc @ e2)) / radius
+    z = (vc @ e1 + 1j * (vc @ e2)) / surface.radius_mm
     z0, z1, z2 = (z[tri[:, k]] for k in range(3))
     h1 = h2 = h3 = np.ones(len(tri), dtype=np.complex128)  # h_0 = 1
     total = float(area.sum())
@@ -474,18 +558,20 @@ def _flip_candidates(vc, tri, area, axis, e1, e2, order, radius) -> np.ndarray:
     return _half_turns(directions)
 
 
-def _farthest_direction(vc, used, axis, tol) -> np.ndarray:
+def _farthest_direction(surface: _Surface, axis: np.ndarray, *, tol: float) -> np.ndarray:
     """Unit in-plane direction of the lowest-numbered vertex within *tol* of the farthest
     from *axis*: an intrinsic choice among equally far vertices."""
-    inplane = vc[used] - np.outer(vc[used] @ axis, axis)
+    points = surface.vertices_mm[surface.used]
+    inplane = points - np.outer(points @ axis, axis)
     r = np.linalg.norm(inplane, axis=1)
     i = int(np.flatnonzero(r >= r.max() - tol)[0])
     return inplane[i] / r[i]
 
 
-def _dominant_normal_frame(vc: np.ndarray, tri: np.ndarray) -> np.ndarray:
+def _dominant_normal_frame(surface: _Surface) -> np.ndarray:
     """(3, 3) right-handed frame (columns): the direction of most face area, then the
     direction of most face area perpendicular to it (for bodies with equal moments)."""
+    vc, tri = surface.vertices_mm, surface.triangles
     cross = np.cross(vc[tri[:, 1]] - vc[tri[:, 0]], vc[tri[:, 2]] - vc[tri[:, 0]])
     area2 = np.linalg.norm(cross, axis=1)
     ok = area2 > 0
