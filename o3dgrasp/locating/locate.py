@@ -44,7 +44,14 @@ from .scene import (
     read_scene,
 )
 from .search import COARSE_MM, face_hypotheses, refine, refine_surface, region_frame
-from .verify import MAX_CONTINUED, MAX_THROUGH, check_outline, check_pose, explained_pixels
+from .verify import (
+    MAX_CONTINUED,
+    MAX_THROUGH,
+    MIN_FIXED_MM,
+    check_outline,
+    check_pose,
+    explained_pixels,
+)
 
 __all__ = ["locate_parts"]
 
@@ -64,7 +71,7 @@ CLOSE_SCORE = 0.97
 #: A region already explained to this share is not looked at again.
 EXPLAINED_SHARE = 0.5
 #: Samples used to rank poses (every k-th, so that about this many remain).
-RANKING_SAMPLES = 5000
+RANKING_SAMPLES = 2500
 #: How many distinct placements of a region are aligned finely and checked in full.
 REFINED = 3
 #: A region smaller than this share of a face is not matched to it (too little shows to
@@ -211,13 +218,16 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
         return None
     refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
     refined = [_surface_fit(scene, models[h.model_index], h, settings, up) for h in refined]
+    refined = [h for h in refined if np.isfinite(h.world_from_object).all()]
+    if not refined:
+        return None
     final = rank(refined, stride_samples=0)
     # Within one placement the pixels cannot tell poses a pixel apart; the fine alignment's
     # fit to the scan's points can.
     best_score = final[0][0]
     close = [f for f in final if f[0] >= CLOSE_SCORE * best_score and _same_placement(
         models, f[1], final[0][1], mm=NEAR_PLACEMENT_MM)]  # fmt: skip
-    top_score, top, check = min(close, key=lambda f: (f[1].fit_loss, -f[0]))
+    top_score, top, check = min(close or final[:1], key=lambda f: (f[1].fit_loss, -f[0]))
     final = [top_entry for top_entry in final if top_entry[1] is not top]
     final.insert(0, (top_score, top, check))
     on_part = explained_pixels(scene, models[top.model_index], top.world_from_object,
@@ -237,10 +247,12 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
         or region_seen < MIN_REGION_EXPLAINED
     ):
         return None
-    continued, _ = check_outline(scene, models[top.model_index].faces[top.face_index],
-                                 top.world_from_object, step_mm=settings.step_mm)  # fmt: skip
-    _log.debug("outline continues on the plane at %.2f of its judged points", continued)
-    if continued > MAX_CONTINUED:
+    model = models[top.model_index]
+    continued, fixed = check_outline(scene, model, model.faces[top.face_index],
+                                     top.world_from_object, step_mm=settings.step_mm)  # fmt: skip
+    _log.debug("outline: continues on the plane at %.2f of its points; fixed by %.0f mm", continued,
+               fixed)  # fmt: skip
+    if continued > MAX_CONTINUED or (fixed < MIN_FIXED_MM and not model.bent):
         return None
     # Most of what it confirms must be new: not a part already found.
     if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
@@ -267,7 +279,7 @@ def _surface_fit(scene, model: PartModel, h, settings: LocateSettings, up):
         samples = model.samples_mm[check.uncovered_mask]
         if len(samples) < 50:
             break
-        pose = refine_surface(scene, samples[:: max(1, len(samples) // 6000)], pose)
+        pose = refine_surface(scene, samples[:: max(1, len(samples) // 3000)], pose)
     return dataclasses.replace(h, world_from_object=pose)
 
 

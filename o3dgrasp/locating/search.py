@@ -35,7 +35,7 @@ __all__ = ["Hypothesis", "RegionFrame", "face_hypotheses", "refine", "region_fra
 #: The coarse search's cell, mm.
 COARSE_MM = 4.0
 #: ... and its turn step, degrees.
-ANGLE_STEP_DEG = 5.0
+ANGLE_STEP_DEG = 6.0
 #: How many distinct coarse peaks are refined per face.
 PEAKS = 4
 #: Weight of cover where the scan sees through, against overlap with what is seen.
@@ -55,6 +55,7 @@ class RegionFrame:
     through_2d: np.ndarray
     raw_on_2d: np.ndarray
     raw_through_2d: np.ndarray
+    raw_plane_2d: np.ndarray
 
     def world_from_plane(self) -> np.ndarray:
         m = np.eye(4)
@@ -93,28 +94,46 @@ def region_frame(
     edges = _down_edges(scene, pixels, centre, normal, step_mm)
     on_plane = _on_plane(scene, edges, centre, normal) if len(edges) else np.zeros((0, 3))
     edges_2d = (on_plane[np.isfinite(on_plane[:, 0])] - centre) @ axes
+    # Only the pixels of the image window around the region can matter.
+    window = _window(scene, pixels, margin_mm)
     # Where the sensor sees past the plane: every valid pixel more than a step beyond it.
-    height = (scene.points - centre) @ normal
+    height = (scene.points[window] - centre) @ normal
     with np.errstate(invalid="ignore"):
-        far = np.flatnonzero(scene.valid & (height < -step_mm))
+        far = window[scene.valid[window] & (height < -step_mm)]
     hit = _ray_plane(scene, scene.points[far], centre, normal)
     through_2d = (hit[np.isfinite(hit[:, 0])] - centre) @ axes
     # The scan's own points, for aligning the outline finer than a pixel: those on the
     # plane in the region's pixels, and those beyond it seen near the region.
-    inside = np.zeros(scene.valid.size, bool)
-    inside[pixels] = True
-    pp = scene.point_pixel
-    raw_h = (scene.scan_mm - centre) @ normal
-    on = (pp >= 0) & inside[np.maximum(pp, 0)] & (np.abs(raw_h) <= 0.5 * step_mm)
-    raw_on = (scene.scan_mm[on] - centre) @ axes
+    inside = np.zeros(scene.valid.size + 1, np.int8)  # the last entry: no pixel
+    inside[window] = 1
+    inside[pixels] = 2
+    kind = inside[scene.point_pixel]
+    near = np.flatnonzero(kind > 0)
+    raw = scene.scan_mm[near]
+    raw_h = (raw - centre) @ normal
+    plane = np.abs(raw_h) <= 0.5 * step_mm
+    on = (kind[near] == 2) & plane
+    raw_on = (raw[on] - centre) @ axes
+    raw_plane = (raw[plane & ~on] - centre) @ axes  # on the plane, outside the region
     lo = points_2d.min(axis=0) - margin_mm
     hi = points_2d.max(axis=0) + margin_mm
-    beyond = np.flatnonzero(raw_h < -step_mm)
-    cross = _ray_plane(scene, scene.scan_mm[beyond], centre, normal)
+    cross = _ray_plane(scene, raw[raw_h < -step_mm], centre, normal)
     raw_through = (cross[np.isfinite(cross[:, 0])] - centre) @ axes
     raw_through = raw_through[np.all((raw_through >= lo) & (raw_through <= hi), axis=1)]
     return RegionFrame(centre, b1, b2, normal, points_2d, edges_2d, through_2d, raw_on,
-                       raw_through)  # fmt: skip
+                       raw_through, raw_plane)  # fmt: skip
+
+
+def _window(scene: ScanScene, pixels: np.ndarray, margin_mm: float) -> np.ndarray:
+    """The pixels (flat) of the image rectangle around *pixels* grown by *margin_mm* (at
+    the pixel's size on the scan: generous for a perspective view from above)."""
+    h, w = scene.shape
+    rows, cols = np.divmod(pixels, w)
+    grow = int(math.ceil(margin_mm / scene.image.pixel_mm)) + 1
+    r0, r1 = max(int(rows.min()) - grow, 0), min(int(rows.max()) + grow + 1, h)
+    c0, c1 = max(int(cols.min()) - grow, 0), min(int(cols.max()) + grow + 1, w)
+    rr, cc = np.mgrid[r0:r1, c0:c1]
+    return (rr * w + cc).ravel()
 
 
 def _down_edges(scene: ScanScene, pixels, centre, normal, step_mm: float) -> np.ndarray:
@@ -221,7 +240,7 @@ def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int):
     lh = scipy.fft.next_fast_len(max(gh, most) + size - 1, real=True)
     lw = scipy.fft.next_fast_len(max(gw, most) + size - 1, real=True)
     spectra = _face_spectra(face, cell, size, lh, lw)
-    g = scipy.fft.rfft2(score_grid, s=(lh, lw), workers=-1)
+    g = scipy.fft.rfft2(score_grid.astype(np.float32), s=(lh, lw), workers=-1)
     corr = scipy.fft.irfft2(spectra * g[None], s=(lh, lw), workers=-1)
     # Only shifts that keep the model's centre on the grid.
     flat = corr.reshape(len(corr), -1)
@@ -249,19 +268,25 @@ def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int):
 
 
 def _face_spectra(face: Face, cell: float, size: int, lh: int, lw: int) -> np.ndarray:
-    """Conjugate spectra of the face's material turned every step (cached on the face)."""
+    """Conjugate spectra of the face's material turned every step (cached on the face):
+    one mask rasterised 4 x finer, turned (bilinear) and averaged down to each cell."""
+    import cv2
+
     key = ("spectra", round(cell, 9), size, lh, lw)
     cached = face._masks.get(key)
     if cached is not None:
         return cached
-    from .model import _raster
-
+    sub = 4
+    fine = face.mask(cell / sub, size * sub)
+    centre = (size * sub / 2.0 - 0.5, size * sub / 2.0 - 0.5)
     count = round(360.0 / ANGLE_STEP_DEG)
     masks = np.empty((count, size, size), np.float32)
     for k in range(count):
-        a = math.radians(k * ANGLE_STEP_DEG)
-        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-        masks[k] = _raster(face.triangles_uv @ rot.T, cell, size)
+        # cv2 turns clockwise in (x right, y down) for a positive angle, which in the
+        # mask's (u = column, v = row) axes is a counter-clockwise turn by -angle.
+        turn = cv2.getRotationMatrix2D(centre, -k * ANGLE_STEP_DEG, 1.0)
+        turned = cv2.warpAffine(fine, turn, fine.shape[::-1], flags=cv2.INTER_LINEAR)
+        masks[k] = cv2.resize(turned, (size, size), interpolation=cv2.INTER_AREA)
     spectra = np.conj(scipy.fft.rfft2(masks, s=(lh, lw), workers=-1))
     face._masks[key] = spectra
     return spectra
@@ -292,7 +317,7 @@ def _align_edges(edges_2d: np.ndarray, face: Face, angle: float, shift: np.ndarr
 
 
 #: The fine alignment uses at most about this many points near the outline.
-_MAX_FIT_POINTS = 4000
+_MAX_FIT_POINTS = 2500
 
 
 def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarray):
@@ -313,9 +338,16 @@ def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarra
 
     x = np.array([theta, shift[0], shift[1]], np.float64)
     mean_loss = math.inf
-    for width in (1.5, 0.6, 0.3):
+    for stage, width in enumerate((1.2, 0.4)):
         c, s_ = math.cos(x[0]), math.sin(x[0])
         rot = np.array([[c, -s_], [s_, c]])
+        if stage == 1 and len(frame.raw_plane_2d):
+            # The part's own surface seen beyond the region (on the other side of a part
+            # lying across it) joins: the points on the plane inside the posed outline.
+            d_plane, _, _ = at((frame.raw_plane_2d - x[1:]) @ rot)
+            mine = frame.raw_plane_2d[d_plane < -1.0]
+            pts = np.concatenate([pts, mine])
+            sign = np.concatenate([sign, np.ones(len(mine))])
         d0, _, _ = at((pts - x[1:]) @ rot)
         band = np.flatnonzero(np.abs(d0) < 4.0 * width + 2.0)
         band = band[:: max(1, len(band) // _MAX_FIT_POINTS)]
@@ -339,7 +371,7 @@ def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarra
             grad_theta = float(np.sum(g * (rel @ drot)))
             return float(value.sum()), np.array([grad_theta, grad_t[0], grad_t[1]])
 
-        result = minimize(loss, x, jac=True, method="BFGS", options={"maxiter": 30, "gtol": 1e-3})
+        result = minimize(loss, x, jac=True, method="BFGS", options={"maxiter": 15, "gtol": 1e-3})
         if np.all(np.isfinite(result.x)):
             x = result.x
             mean_loss = float(result.fun) / len(p)
@@ -368,7 +400,7 @@ def _pose(frame: RegionFrame, object_from_face: np.ndarray, theta: float, shift)
 
 
 #: The point-to-plane ICP's pairing radius, step by step, mm.
-_ICP_RADII_MM = (8.0, 8.0, 6.0, 6.0, 5.0, 4.0, 4.0, 3.0, 3.0, 2.0, 2.0, 1.5, 1.5, 1.0, 1.0, 1.0)
+_ICP_RADII_MM = (8.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.5, 1.0, 1.0)
 
 
 def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: np.ndarray,
@@ -409,6 +441,8 @@ def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: 
         ata = a.T @ a
         damping = 1e-4 * np.trace(ata) / 6.0 + 1e-9
         step = np.linalg.solve(ata + damping * np.eye(6), a.T @ r)
+        if not np.isfinite(step).all():
+            break
         turn = Rotation.from_rotvec(step[:3]).as_matrix()
         move = np.eye(4)
         move[:3, :3] = turn

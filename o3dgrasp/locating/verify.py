@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import Face, PartModel, bilinear
+from .model import OUTLINE_STEP_MM, Face, PartModel, bilinear
 from .scene import ScanScene
 
 __all__ = ["Check", "check_outline", "check_pose", "explained_pixels"]
@@ -34,7 +34,10 @@ __all__ = ["Check", "check_outline", "check_pose", "explained_pixels"]
 OUTLINE_OFFSET_MM = 2.0
 #: A pose whose outline runs through more than this share of continuing surface (where
 #: it is not covered and not at a hole or edge) is wrong: the part would end mid-surface.
-MAX_CONTINUED = 0.2
+MAX_CONTINUED = 0.12
+#: The step-down edges must fix the shift in both in-plane directions: at least this much
+#: seen edge (mm) across the least fixed one.
+MIN_FIXED_MM = 8.0
 
 #: Samples whose normal is further than this from the sensor's ray do not count, degrees.
 FACING_DEG = 75.0
@@ -115,26 +118,36 @@ def _per_sample(facing: np.ndarray, among_facing: np.ndarray) -> np.ndarray:
 
 
 def check_outline(
-    scene: ScanScene, face: Face, world_from_object: np.ndarray, *, step_mm: float
-) -> tuple[float, int]:
+    scene: ScanScene, model: PartModel, face: Face, world_from_object: np.ndarray, *,
+    step_mm: float,
+) -> tuple[float, int]:  # fmt: skip
     """The posed face's outline against the scan just outside it.
 
-    At :data:`OUTLINE_OFFSET_MM` outside each outline point (along the outline's normal in
-    the face's plane) the sensor must see something farther (a step down: the part's edge
-    is there) or nearer (something covers the edge); the face's own plane continuing
-    there means the pose is wrong.  Returns the share of outline points where the plane
+    Outside each outline point (along the outline's normal in the face's plane, by
+    :data:`OUTLINE_OFFSET_MM` or one and a half pixels) the sensor must see something
+    farther (a step down: the part's edge is there) or nearer (something covers the edge);
+    the face's own plane continuing there means the pose is wrong.  Where the part itself
+    continues (a bend), nothing is judged.  Returns the share of judged points where the
+    plane continues and how well the step-down points fix the shift in the plane: the
+    smaller eigenvalue of the sum of their outline normals' outer products, times the
+    outline's spacing (about the length of seen edge, mm, facing the direction the part
+    could slide in: 0 when all seen edges are parallel).  Returns the share of outline points where the plane
     continues (of those not covered and with data) and the count of step-down points.
     """
     sdf, corner, cell = face.sdf()
-    uv = face.outline_uv[:: max(1, len(face.outline_uv) // 2000)]
+    stride = max(1, len(face.outline_uv) // 2000)
+    uv = face.outline_uv[::stride]
     _, gx, gy = bilinear(sdf, (uv[:, ::-1] - corner) / cell - 0.5, cell)
     g = np.stack([gx, gy], axis=1)
     norm = np.linalg.norm(g, axis=1)
     ok = norm > 0.5
-    out_uv = uv[ok] + OUTLINE_OFFSET_MM * g[ok] / norm[ok, None]
-    frame = world_from_object @ face.frame
+    offset = max(OUTLINE_OFFSET_MM, 1.5 * scene.image.pixel_mm)
+    out_uv = uv[ok] + offset * g[ok] / norm[ok, None]
     local = np.concatenate([out_uv, np.zeros((len(out_uv), 1))], axis=1)
-    x = local @ frame[:3, :3].T + frame[:3, 3]
+    in_object = local @ face.frame[:3, :3].T + face.frame[:3, 3]
+    on_part = model.distance_mm(in_object) <= 0.5 * offset  # the part goes on: a bend
+    x = in_object[~on_part] @ world_from_object[:3, :3].T + world_from_object[:3, 3]
+    frame = world_from_object @ face.frame
     _, seen_depth, own = scene.image.lookup(x)
     normal = frame[:3, 2]
     cos = np.abs(scene.view.directions(x) @ normal)
@@ -144,7 +157,12 @@ def check_outline(
         down = diff > 2.0 * margin
         continued = np.abs(diff) <= margin
     judged = int(down.sum() + continued.sum())
-    return (float(continued.sum()) / judged if judged else 0.0), int(down.sum())
+    # How well the seen edges fix the shift: the outline normals where a step down is seen,
+    # in both in-plane directions (a strip whose both ends are covered may slide along).
+    n = (g[ok] / norm[ok, None])[~on_part][down]
+    spread = np.linalg.eigvalsh(n.T @ n) if len(n) else np.zeros(2)
+    fixed = float(spread[0]) * stride * OUTLINE_STEP_MM  # mm of edge across the weak way
+    return (float(continued.sum()) / judged if judged else 0.0), fixed
 
 
 def explained_pixels(
