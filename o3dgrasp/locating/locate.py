@@ -33,7 +33,7 @@ from ..results.locating import (
     ScanRegion,
 )
 from ..results.picking import BinGeometry
-from .model import PartModel, build_model
+from .model import PartModel, build_model, least_width
 from .scene import (
     MAX_PLANE_RMS_MM,
     MIN_REGION_MM2,
@@ -68,6 +68,8 @@ SAME_PLACEMENT_MM = 2.0
 #: alignment's fit (the pixels cannot), mm; and poses scoring at least this share of the best.
 NEAR_PLACEMENT_MM = 6.0
 CLOSE_SCORE = 0.97
+#: The 3-D refinement is kept when it confirms this much more of the part than before.
+SURFACE_GAIN = 1.02
 #: A region already explained to this share is not looked at again.
 EXPLAINED_SHARE = 0.5
 #: Samples used to rank poses (every k-th, so that about this many remain).
@@ -103,7 +105,8 @@ def locate_parts(
     t0 = time.perf_counter()
     up = np.asarray(settings.up, np.float64)
     up = up / np.linalg.norm(up)
-    found, explained = _search(scene, models, settings, up)
+    turns = [[_turn_order(g, f.normal) for f in m.faces] for m, g in zip(models, groups, strict=True)]
+    found, explained = _search(scene, models, settings, up, turns)
     timings["search"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     instances = []
@@ -141,7 +144,7 @@ def locate_parts(
     )  # fmt: skip
 
 
-def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings, up):
+def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings, up, turns):
     explained = np.zeros(scene.valid.size, bool)
     queue: list[Region] = list(scene.regions)
     found = []
@@ -160,7 +163,7 @@ def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings,
             region = Region(left, centre, normal, rms, area)
         if region.rms_mm > MAX_PLANE_RMS_MM:
             continue
-        best = _best_pose(scene, region, models, settings, up, explained)
+        best = _best_pose(scene, region, models, settings, up, explained, turns)
         if best is None:
             continue
         mi, pose, check = best
@@ -176,10 +179,12 @@ def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings,
     return found, explained
 
 
-def _best_pose(scene, region: Region, models, settings: LocateSettings, up, explained):
+def _best_pose(scene, region: Region, models, settings: LocateSettings, up, explained, turns):
     margin = max(f.radius_mm for m in models for f in m.faces) + COARSE_MM
     frame = region_frame(scene, region, region.pixels, settings.step_mm, margin_mm=margin)
     extent = _diameter(frame.points_2d)
+    width = least_width(frame.points_2d)
+    slack = 2 * COARSE_MM + 3 * scene.image.pixel_mm  # pixel centres stray past the edge
     candidates = []
     for mi, model in enumerate(models):
         for fi, face in enumerate(model.faces):
@@ -187,9 +192,12 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
                 continue
             if region.area_mm2 < MIN_FACE_SHOWN * face.area_mm2:
                 continue
-            if extent > 2.0 * face.radius_mm + 2 * COARSE_MM:
+            if extent > 2.0 * face.radius_mm + slack:
                 continue
-            candidates += face_hypotheses(frame, face, model_index=mi, face_index=fi)
+            if width > face.width_mm + slack:  # a region inside the face fits in it
+                continue
+            candidates += face_hypotheses(frame, face, model_index=mi, face_index=fi,
+                                          turns=turns[mi][fi])  # fmt: skip
     if not candidates:
         return None
     tol = settings.tolerance_mm
@@ -273,13 +281,19 @@ def _surface_fit(scene, model: PartModel, h, settings: LocateSettings, up):
     if not model.bent:
         return h
     pose = h.world_from_object
+    before = None
     for _ in range(2):  # the samples the scan could see, again at the pose found
         check = check_pose(scene, model, pose, tolerance_mm=settings.tolerance_mm, up=up,
                            mask=True)  # fmt: skip
+        before = check.score if before is None else before
         samples = model.samples_mm[check.uncovered_mask]
         if len(samples) < 50:
             break
         pose = refine_surface(scene, samples[:: max(1, len(samples) // 3000)], pose)
+    after = check_pose(scene, model, pose, tolerance_mm=settings.tolerance_mm, up=up).score
+    # The pixels' points are coarser than the outline fit: kept only when it found more.
+    if not after > SURFACE_GAIN * before + 1.0:
+        return h
     return dataclasses.replace(h, world_from_object=pose)
 
 
@@ -312,6 +326,26 @@ def _symmetries(model: PartModel) -> np.ndarray:
     from .symmetry import symmetry_group
 
     return symmetry_group(model.part.vertices_mm, model.part.triangles).motions
+
+
+def _turn_order(motions: np.ndarray, normal: np.ndarray) -> int:
+    """The largest n such that the part turned by 360°/n about *normal* is itself."""
+    best = 1
+    for m in motions[1:]:
+        r = m[:3, :3]
+        angle = math.acos(max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) / 2.0)))
+        if angle < 1e-6:
+            continue
+        axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+        if angle > math.pi - 1e-6:  # a half turn: the axis from r + I
+            axis = (r + np.eye(3))[:, int(np.argmax(np.diag(r + np.eye(3))))]
+        axis = axis / np.linalg.norm(axis)
+        if abs(float(axis @ normal)) < 1.0 - 1e-6:
+            continue
+        n = round(2.0 * math.pi / angle)
+        if n > best and abs(2.0 * math.pi / n - angle) < 1e-4:
+            best = n
+    return best
 
 
 def _class_member(pose: np.ndarray, motions: np.ndarray, up: np.ndarray):

@@ -52,6 +52,15 @@ class Face:
     _masks: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
+    def width_mm(self) -> float:
+        """The face's least width (over every direction in its plane), mm."""
+        w = self._masks.get("width")
+        if w is None:
+            w = least_width(self.triangles_uv.reshape(-1, 2))
+            self._masks["width"] = w
+        return w
+
+    @property
     def frame(self) -> np.ndarray:
         """``object_from_face``: 4 x 4 with columns u, v, n and the origin."""
         m = np.eye(4)
@@ -227,6 +236,27 @@ def _signed_distance(face: Face) -> tuple[np.ndarray, float, float]:
     # than to the boundary between them.
     sdf = np.where(sdf > 0, sdf - 0.5 * cell, sdf + 0.5 * cell)
     return sdf, -(size // 2 + 0.5) * cell, cell
+
+
+def least_width(points_2d: np.ndarray) -> float:
+    """The least width of a 2-D point set: over the edges of its convex hull, the largest
+    distance of a hull point from the edge's line, smallest over the edges (rotating
+    calipers).  A set inside another is never wider."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(points_2d) < 3:
+        return 0.0
+    try:
+        hull = points_2d[ConvexHull(points_2d).vertices]
+    except QhullError:
+        return 0.0
+    edge = np.roll(hull, -1, axis=0) - hull
+    length = np.linalg.norm(edge, axis=1)
+    ok = length > 1e-12
+    normal = np.stack([-edge[ok, 1], edge[ok, 0]], axis=1) / length[ok, None]
+    depth = np.abs((hull[None, :, :] - hull[ok][:, None, :]) @ np.zeros(2) + np.einsum(
+        "ekd,ed->ek", hull[None, :, :] - hull[ok][:, None, :], normal))  # fmt: skip
+    return float(depth.max(axis=1).min())
 
 
 def face_cell(face: Face, cell_mm: float) -> int:

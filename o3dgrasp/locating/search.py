@@ -190,7 +190,7 @@ def _intersect(base, direction, centre, normal) -> np.ndarray:
 
 
 def face_hypotheses(
-    frame: RegionFrame, face: Face, *, model_index: int, face_index: int
+    frame: RegionFrame, face: Face, *, model_index: int, face_index: int, turns: int = 1
 ) -> list[Hypothesis]:
     """The best distinct poses of *face* in the region (see the module docstring)."""
     cell = COARSE_MM
@@ -201,7 +201,7 @@ def face_hypotheses(
     grid = _raster_points(frame.points_2d, lo, cell, shape, close=True)
     through = _raster_points(frame.through_2d, lo, cell, shape, close=False)
     score_grid = grid - THROUGH_WEIGHT * through * (grid == 0)
-    peaks = _coarse_peaks(score_grid, face, cell, size)
+    peaks = _coarse_peaks(score_grid, face, cell, size, turns)
     out = []
     for angle, si, sj in peaks:
         t = lo + (np.array([sj, si]) + size // 2 + 0.5) * cell
@@ -233,13 +233,16 @@ def _raster_points(points_2d, lo, cell, shape, *, close: bool) -> np.ndarray:
     return out
 
 
-def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int):
+#: FFT sizes the coarse search uses (fast sizes, about 25 % apart).
+_FFT_SIZES = tuple(sorted({scipy.fft.next_fast_len(round(48 * 1.25**k), real=True) for k in range(24)}))
+
+
+def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int, turns: int):
     """(angle rad, shift row, shift col) of the best distinct correlation peaks."""
     gh, gw = score_grid.shape
-    most = math.ceil((4.0 * face.radius_mm + 4.0 * cell) / cell) + 2  # the largest grid
-    lh = scipy.fft.next_fast_len(max(gh, most) + size - 1, real=True)
-    lw = scipy.fft.next_fast_len(max(gw, most) + size - 1, real=True)
-    spectra = _face_spectra(face, cell, size, lh, lw)
+    # One square FFT size from a short list, so that a face's spectra serve many regions.
+    lh = lw = next(n for n in _FFT_SIZES if n >= max(gh, gw) + size - 1)
+    spectra = _face_spectra(face, cell, size, lh, lw, turns)
     g = scipy.fft.rfft2(score_grid.astype(np.float32), s=(lh, lw), workers=-1)
     corr = scipy.fft.irfft2(spectra * g[None], s=(lh, lw), workers=-1)
     # Only shifts that keep the model's centre on the grid.
@@ -267,19 +270,20 @@ def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int):
     return picked
 
 
-def _face_spectra(face: Face, cell: float, size: int, lh: int, lw: int) -> np.ndarray:
-    """Conjugate spectra of the face's material turned every step (cached on the face):
+def _face_spectra(face: Face, cell: float, size: int, lh: int, lw: int, turns: int) -> np.ndarray:
+    """Conjugate spectra of the face's material turned every step over a 1/*turns* of a
+    turn (the part turned by that about the face's normal is itself; cached on the face):
     one mask rasterised 4 x finer, turned (bilinear) and averaged down to each cell."""
     import cv2
 
-    key = ("spectra", round(cell, 9), size, lh, lw)
+    key = ("spectra", round(cell, 9), size, lh, lw, turns)
     cached = face._masks.get(key)
     if cached is not None:
         return cached
     sub = 4
     fine = face.mask(cell / sub, size * sub)
     centre = (size * sub / 2.0 - 0.5, size * sub / 2.0 - 0.5)
-    count = round(360.0 / ANGLE_STEP_DEG)
+    count = max(1, round(360.0 / turns / ANGLE_STEP_DEG))
     masks = np.empty((count, size, size), np.float32)
     for k in range(count):
         # cv2 turns clockwise in (x right, y down) for a positive angle, which in the
