@@ -18,7 +18,7 @@ from o3dgrasp.cli import main
 from o3dgrasp.locating import locate_parts
 from o3dgrasp.part import load_part, make_part
 from o3dgrasp.picking.inputs import box_bin
-from o3dgrasp.results.locating import LocatePart, LocateSettings
+from o3dgrasp.results.locating import LocatePart
 from o3dgrasp.testing import bins, meshes
 
 from .conftest import write_mesh

@@ -350,3 +350,14 @@ def add_viewer_options(group) -> None:
         metavar="URL",
         help=f"stream to a running Rerun viewer (default URL {DEFAULT_VIEWER_URL})",
     )
+
+
+def xyz(text: str) -> tuple[float, float, float]:
+    """``X,Y,Z``: three numbers (argparse type)."""
+    try:
+        values = tuple(float(w) for w in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z, got {text!r}")
+    return values  # type: ignore[return-value]

@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from ._options import add_viewer_options
+from ._options import add_viewer_options, xyz
 
 HELP = "find each part in a filled bin's scan from its CAD and write their poses (POSES.json)"
 
@@ -17,7 +17,6 @@ _log = logging.getLogger(__name__)
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from ..settings import UNITS_TO_MM
-    from .pick import _xyz
 
     p = sub.add_parser(
         "locate",
@@ -46,7 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bin", metavar="BOX|MESH",
                    help="the bin: its inner box xmin,ymin,zmin,xmax,ymax,zmax (world frame, "
                    "--units) or a mesh file; without it the floor is the lowest large flat region")  # fmt: skip
-    p.add_argument("--sensor", type=_xyz, metavar="X,Y,Z",
+    p.add_argument("--sensor", type=xyz, metavar="X,Y,Z",
                    help="the sensor's position (world frame, --units); default: far above "
                    "along --up (an orthographic view)")  # fmt: skip
     p.add_argument("--up", default="+z", metavar="DIR",
@@ -68,53 +67,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def load_parts(paths: list[str], units: str | None, *, grippers=None):
-    """The parts to look for, the run's units, and each grasps JSON read back (by path).
-
-    A ``.json`` is a grasps JSON, read as ``pick`` reads it (its part file, checked); any
-    other file is a part file, read as ``grasp`` reads it.  The units are *units*, else
-    the first part's (a grasps JSON's, a STEP file's declared unit, mm for a mesh).
-    """
-    from ..part import PartRequest, load_part
-    from ..picking.inputs import read_grasps
-    from ..results.locating import LocatePart
-
-    out, grasps = [], {}
-    for path in paths:
-        if path.lower().endswith(".json"):
-            g = read_grasps(path, grippers=grippers)
-            grasps[path] = g
-            out.append(LocatePart(Path(g.part.path).stem, g.part, g.part.path, path))
-        else:
-            part = load_part(PartRequest(path, units=units))
-            out.append(LocatePart(Path(path).stem, part, path))
-    return tuple(out), units or out[0].part.units, grasps
-
-
-def check_scale(scan_path: str, scan_mm, parts) -> None:
-    """A scan smaller than the largest part is in the wrong unit: one line that says so."""
-    import numpy as np
-
-    from ..errors import InvalidInputError
-
-    span = np.ptp(scan_mm, axis=0)
-    largest = max(parts, key=lambda p: float(np.ptp(p.part.vertices_mm, axis=0).max()))
-    size = float(np.ptp(largest.part.vertices_mm, axis=0).max())
-    if float(span.max()) < size:
-        spans = " × ".join(f"{x:.3g}" for x in span)
-        raise InvalidInputError(
-            f"{scan_path}: the scan spans {spans} mm, smaller than the part "
-            f"{Path(largest.path).name} ({size:.3g} mm); give its units with --scan-units"
-        )
-
-
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from .._files import STDOUT, Outputs
     from ..document.poses import located_bytes
     from ..errors import InvalidInputError
     from ..locating import locate_parts
+    from ..locating.inputs import check_scale, load_parts
     from ..picking.inputs import parse_bin, read_scan
     from ..results.locating import LocateSettings
     from ..settings import UNITS_TO_MM
@@ -164,7 +122,6 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {args.out}", file=say)
         if args.rrd:
             print(f"wrote {args.rrd}; look at it with: rerun {args.rrd}", file=say)
-    del np
     return 0
 
 
@@ -181,11 +138,11 @@ def print_table(result, *, file=None) -> None:
           f"{'symmetric':>9}  position ({result.units})", file=file)  # fmt: skip
     for inst in result.instances:
         name = Path(result.parts[inst.part_index].path).name
-        xyz = ", ".join(f"{v * scale:.4g}" for v in inst.world_from_object[:3, 3])
+        at = ", ".join(f"{v * scale:.4g}" for v in inst.world_from_object[:3, 3])
         print(f"{inst.id:<{width}}  {name:<20}  {inst.fitness:7.3f}  {inst.rmse_mm:7.2f}  "
-              f"{inst.visible_fraction:7.2f}  {len(inst.symmetric_to):9d}  ({xyz})", file=file)  # fmt: skip
+              f"{inst.visible_fraction:7.2f}  {len(inst.symmetric_to):9d}  ({at})", file=file)  # fmt: skip
     if not result.instances:
         print("no instance found", file=file)
     for region in result.unexplained:
-        xyz = ", ".join(f"{v * scale:.4g}" for v in region.centre_mm)
-        print(f"unexplained region: {region.area_mm2:.0f} mm² at ({xyz})", file=file)
+        at = ", ".join(f"{v * scale:.4g}" for v in region.centre_mm)
+        print(f"unexplained region: {region.area_mm2:.0f} mm² at ({at})", file=file)

@@ -9,23 +9,13 @@ import time
 from dataclasses import fields
 
 from ..results.picking import PickSettings
-from ._options import add_viewer_options
+from ._options import add_viewer_options, xyz
 
 HELP = "choose, for the parts found in a filled bin, the grasps that are free right now"
 
 _log = logging.getLogger(__name__)
 # The field defaults, read without building a PickSettings (which imports numpy).
 _DEFAULT = {f.name: f.default for f in fields(PickSettings)}
-
-
-def _xyz(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(w) for w in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected X,Y,Z, got {text!r}")
-    return values  # type: ignore[return-value]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -100,7 +90,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--sensor",
-        type=_xyz,
+        type=xyz,
         metavar="X,Y,Z",
         help="the sensor's position (world frame, the poses' units); default: far above "
         "along --up (an orthographic view)",
@@ -222,9 +212,9 @@ def _located_scene(args: argparse.Namespace, settings: PickSettings, outputs):
     """``--grasps``: locate the parts in the scan; the scene of what was found."""
     from ..errors import InvalidInputError
     from ..locating import locate_parts
+    from ..locating.inputs import check_scale, load_parts
     from ..picking.inputs import located_scene, parse_bin, read_scan
     from ..results.locating import LocateSettings
-    from .locate import check_scale, load_parts
 
     grippers = tuple(args.gripper) if args.gripper else None
     parts, units, grasps = load_parts(args.grasps, _units(args), grippers=grippers)

@@ -129,7 +129,7 @@ def _window(scene: ScanScene, pixels: np.ndarray, margin_mm: float) -> np.ndarra
     the pixel's size on the scan: generous for a perspective view from above)."""
     h, w = scene.shape
     rows, cols = np.divmod(pixels, w)
-    grow = int(math.ceil(margin_mm / scene.image.pixel_mm)) + 1
+    grow = math.ceil(margin_mm / scene.image.pixel_mm) + 1
     r0, r1 = max(int(rows.min()) - grow, 0), min(int(rows.max()) + grow + 1, h)
     c0, c1 = max(int(cols.min()) - grow, 0), min(int(cols.max()) + grow + 1, w)
     rr, cc = np.mgrid[r0:r1, c0:c1]
@@ -206,10 +206,8 @@ def face_hypotheses(
     for angle, si, sj in peaks:
         t = lo + (np.array([sj, si]) + size // 2 + 0.5) * cell
         theta, shift = _align_edges(frame.edges_2d, face, angle, t)
-        out.append(
-            Hypothesis(model_index, face_index, _pose(frame, face.frame, theta, shift), theta,
-                       shift)  # fmt: skip
-        )
+        pose = _pose(frame, face.frame, theta, shift)
+        out.append(Hypothesis(model_index, face_index, pose, theta, shift))
     return out
 
 

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
     from ..part import Part
 
-__all__ = ["LocateResult", "LocateSettings", "LocatedInstance", "LocatePart", "ScanRegion"]
+__all__ = ["LocatePart", "LocateResult", "LocateSettings", "LocatedInstance", "ScanRegion"]
 
 
 @dataclass(frozen=True, slots=True)
