@@ -266,13 +266,29 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
         return None
     for score, h, c in final[1:]:
-        rival = (
-            score >= AMBIGUOUS_SHARE * top_score
-            and c.through_mm2 <= check.through_mm2 + RIVAL_THROUGH_MM2
-        )
-        if rival and not _same_placement(models, top, h, mm=NEAR_PLACEMENT_MM):
+        if not _rival(check, top_score, c, score) or _same_placement(
+            models, top, h, mm=NEAR_PLACEMENT_MM
+        ):
+            continue
+        # What each pose puts a surface under, the other not (walls seen edge-on too).
+        theirs = explained_pixels(scene, models[h.model_index], h.world_from_object,
+                                  tolerance_mm=settings.tolerance_mm)  # fmt: skip
+        only_top = len(np.setdiff1d(on_part, theirs))
+        only_theirs = len(np.setdiff1d(theirs, on_part))
+        if only_theirs >= 0.5 * only_top:
             return None
     return top.model_index, top.world_from_object, check
+
+
+def _rival(best, best_score: float, other, score: float) -> bool:
+    """Whether another pose may explain the scan about as well as the best one: it scores
+    nearly as well and hides little more of what the sensor sees behind it.  (It is a
+    rival when it also puts its surface under about as many pixels the best one does not
+    as the other way round: a channel upside down shows its floor as well as the right
+    one, but not the tops of its walls.)"""
+    if score < AMBIGUOUS_SHARE * best_score:
+        return False
+    return other.through_mm2 <= best.through_mm2 + RIVAL_THROUGH_MM2
 
 
 def _surface_fit(scene, model: PartModel, h, settings: LocateSettings, up):

@@ -97,8 +97,13 @@ def check_pose(
     up_seen = np.zeros(len(x), bool)
     up_seen[np.flatnonzero(facing)[seen]] = True
     visible = float(up_seen[up_facing].sum()) / max(int(up_facing.sum()), 1)
-    # Samples in the bin's solid are impossible, like cover where the sensor sees through.
-    solid = int((~inside_bin).sum())
+    # Samples in the bin's solid are impossible, like cover where the sensor sees through;
+    # and so is a sample facing away from the sensor in space it saw empty (the edges of
+    # a channel's walls turned down beside what it shows).  Surfaces seen edge-on are left
+    # out: a thin wall edge-on is no pixel of the range image.
+    away = cos <= -math.cos(math.radians(FACING_DEG))
+    free = image.in_front(x[away], tolerance_mm + image.pixel_mm)
+    solid = int((~inside_bin).sum()) + int(free.sum())
     return Check(
         fitness=float(seen.sum()) / count,
         through=float(farther.sum() + solid) / count,

@@ -239,6 +239,23 @@ class RangeImage:
         flat = np.where(inside, rows * w + cols, -1)
         return flat, self._gather(rows, cols), d
 
+    def in_front(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
+        """Which points lie in space the sensor saw empty: more than *margin_mm* nearer the
+        sensor than the first surface at their pixel and at the four pixels whose centres
+        surround them (a point on an edge seen edge-on shares its pixel with what lies
+        beyond the edge; such a point is not in free space)."""
+        c, r, d = self._fractional(points_mm)
+        bad = ~(np.isfinite(c) & np.isfinite(r))
+        c, r = np.where(bad, -9.0, c), np.where(bad, -9.0, r)
+        with np.errstate(invalid="ignore"):
+            out = self._gather(np.floor(r).astype(np.int64), np.floor(c).astype(np.int64)) - d > margin_mm
+            c0 = np.floor(c - 0.5).astype(np.int64)
+            r0 = np.floor(r - 0.5).astype(np.int64)
+            for dr in (0, 1):
+                for dc in (0, 1):
+                    out &= self._gather(r0 + dr, c0 + dc) - d > margin_mm
+        return out & ~bad
+
     def behind(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
         """Which points lie more than *margin_mm* behind the first surface at their pixel."""
         c, r, d = self._fractional(points_mm)
