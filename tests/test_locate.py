@@ -18,7 +18,7 @@ from o3dgrasp.cli import main
 from o3dgrasp.locating import locate_parts
 from o3dgrasp.part import load_part, make_part
 from o3dgrasp.picking.inputs import box_bin
-from o3dgrasp.results.locating import LocatePart
+from o3dgrasp.results.locating import LocatePart, LocateSettings
 from o3dgrasp.testing import bins, meshes
 
 from .conftest import write_mesh
@@ -119,6 +119,28 @@ def test_the_demo_bin_finds_what_shows_and_nothing_else():
     assert float(np.median(list(found.values()))) <= 0.5
 
 
+def test_recall_and_precision_on_a_small_bin_of_sheet_metal_parts():
+    from o3dgrasp.testing import sheet_bins
+    from o3dgrasp.testing.locating_score import match_instances
+
+    # Two U-channels (one on a tilted Z-bracket), an upside-down ribbed plate, seen by a
+    # pinhole sensor 1 m above the floor.
+    placed = sheet_bins.sheet_layout(4, seed=5)
+    scan = sheet_bins.pinhole_scan(placed, seed=5, spacing_mm=1.5)
+    visible = sheet_bins.visible_fractions(placed)
+    names = sorted({p.name for p in placed})
+    meshes = {n: sheet_bins.part_mesh(n) for n in names}
+    parts = [LocatePart(n, make_part(*meshes[n]), f"{n}.stl") for n in names]
+    result = locate_parts(scan, parts, settings=LocateSettings(sensor_mm=(225.0, 165.0, 1000.0)),
+                          bin_geometry=box_bin((0, 0, 0), (450, 330, 150)))  # fmt: skip
+    reported = [(f"{names[i.part_index]}.stl", i.world_from_object) for i in result.instances]
+    truth = [(f"{p.name}.stl", p.world_from_object, v) for p, v in zip(placed, visible, strict=True)]
+    score = match_instances(reported, truth, {f"{n}.stl": m for n, m in meshes.items()})
+    assert score.counted == 3  # the Z-bracket under a channel shows 36 %
+    assert score.recall == 1.0 and score.precision == 1.0, score.table()
+    assert score.median_error_mm <= 0.8
+
+
 def test_a_symmetric_part_reports_its_class(lone_plate):
     scan = np.load(SAMPLE_BIN / "scan.npy").astype(np.float64)
     result = _locate(scan, ["narrow_strip"])
@@ -148,13 +170,15 @@ def _parts_args():
 def test_the_command_writes_poses_that_pick_reads(tmp_path, capsys):
     out = tmp_path / "found" / "POSES.json"
     out.parent.mkdir()
+    rrd = tmp_path / "locate.rrd"
     code = main(["locate", "--scene", str(SAMPLE_BIN / "scan.npy"), *_parts_args(), "--bin", BOX,
-                 "--out", str(out)])  # fmt: skip
+                 "--out", str(out), "--rrd", str(rrd)])  # fmt: skip
     assert code == 0
     printed = capsys.readouterr().out
     assert "rect_plate_slots_1" in printed and f"wrote {out}" in printed
     doc = json.loads(out.read_text())
     assert doc["units"] == "mm" and len(doc["instances"]) == 5
+    _check_recording(rrd, [i["id"] for i in doc["instances"]], printed.count("unexplained region"))
     for item in doc["instances"]:
         assert (out.parent / item["part"]).resolve() == (PARTS / Path(item["part"]).name).resolve()
         assert (out.parent / item["grasps"]).is_file()
@@ -166,21 +190,31 @@ def test_the_command_writes_poses_that_pick_reads(tmp_path, capsys):
     assert json.loads(picks.read_text())["order"]
 
 
-def test_a_part_file_entry_cannot_feed_pick(tmp_path, lone_plate):
-    _, scan = lone_plate
-    np.save(tmp_path / "scan.npy", scan.astype(np.float32))
-    out = tmp_path / "POSES.json"
-    assert main(["-q", "locate", "--scene", str(tmp_path / "scan.npy"), "--part",
-                 str(PARTS / "plate_holes.stl"), "--bin", BOX, "--out", str(out)]) == 0  # fmt: skip
-    item = json.loads(out.read_text())["instances"][0]
-    assert "grasps" not in item and item["part"].endswith("plate_holes.stl")
+def _check_recording(rrd, ids, unexplained):
+    """The entities docs/recording.md lists for a locate run, and the scan's colours."""
+    from o3dgrasp.recording import read_recording
+    from o3dgrasp.recording.locate import instance_colours
+
+    entities = read_recording(rrd)
+    want = {"/world", "/world/scan", "/world/bin"}
+    want |= {f"/world/instances/{i}" for i in ids} | {f"/world/instances/{i}/label" for i in ids}
+    want |= {f"/world/unexplained/{k}" for k in range(unexplained)}
+    assert set(entities) - {"/__properties"} == want
+    packed = np.asarray(entities["/world/scan"].values["Points3D:colors"]).reshape(-1)
+    rgb = np.stack([packed >> 24 & 255, packed >> 16 & 255, packed >> 8 & 255], axis=1)
+    colours = instance_colours(len(ids))
+    for k in range(len(ids)):  # every instance has points in its own colour
+        assert (rgb == colours[k]).all(axis=1).sum() > 100
 
 
 def _refused(capsys, argv, *words):
-    code = main(argv)
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1, err
-    assert err[0].startswith("o3dgrasp: error: ")
+    assert err[0].startswith(("o3dgrasp: error: ", "o3dgrasp pick: error: "))
     for w in words:
         assert w in err[0], err[0]
 
@@ -205,7 +239,7 @@ def test_errors_are_one_line_and_write_nothing(tmp_path, capsys, lone_plate):
     assert not out.exists()
 
 
-def test_a_part_in_metres_gives_poses_in_metres(tmp_path, lone_plate):
+def test_a_part_file_in_metres_gives_poses_in_metres_and_no_grasps(tmp_path, lone_plate):
     placed, scan = lone_plate
     part = load_part(PARTS / "plate_holes.stl")
     path = write_mesh(tmp_path / "plate_m.stl", part.vertices_mm / 1000.0, part.triangles)
@@ -216,7 +250,49 @@ def test_a_part_in_metres_gives_poses_in_metres(tmp_path, lone_plate):
                  "--out", str(out)]) == 0  # fmt: skip
     doc = json.loads(out.read_text())
     assert doc["units"] == "m"
-    m = np.array(doc["instances"][0]["world_from_object"])
+    # A part file, not a grasps JSON: no `grasps`, so this POSES.json cannot feed pick.
+    item = doc["instances"][0]
+    assert "grasps" not in item and item["part"] == "plate_m.stl"
+    m = np.array(item["world_from_object"])
     m[:3, 3] *= 1000.0
     metre_part = make_part(part.vertices_mm, part.triangles)
     assert _surface_error(metre_part, m, placed[0].world_from_object) <= 0.2
+
+
+def test_pick_grasps_locates_then_picks(tmp_path, capsys):
+    grasps = [a.replace("--part", "--grasps") for a in _parts_args()]
+    picks, poses = tmp_path / "picks.json", tmp_path / "POSES.json"
+    code = main(["pick", "--scene", str(SAMPLE_BIN / "scan.npy"), *grasps, "--bin", BOX,
+                 "--out", str(picks), "--poses-out", str(poses)])  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "poses: located in the scan (5 instances, units mm)" in printed
+    assert json.loads(picks.read_text())["order"]
+    doc = json.loads(poses.read_text())
+    assert [i["id"] for i in doc["instances"]] == [
+        i["id"] for i in json.loads(picks.read_text())["instances"]
+    ]
+    # What it wrote feeds pick --poses as it is.
+    assert main(["-q", "pick", "--scene", str(SAMPLE_BIN / "scan.npy"), "--poses", str(poses),
+                 "--bin", BOX]) == 0  # fmt: skip
+
+
+def test_pick_takes_poses_or_grasps_and_poses_keep_their_checks(tmp_path, capsys):
+    scan = str(SAMPLE_BIN / "scan.npy")
+    _refused(capsys, ["pick", "--scene", scan, "--grasps", str(SAMPLE_BIN / "hex_plate.json"),
+                      "--poses", str(SAMPLE_BIN / "POSES.json")], "not allowed with")  # fmt: skip
+    _refused(capsys, ["pick", "--scene", scan, "--poses", str(SAMPLE_BIN / "POSES.json"),
+                      "--poses-out", str(tmp_path / "p.json")], "--poses-out", "--grasps")  # fmt: skip
+    item = json.loads((SAMPLE_BIN / "POSES.json").read_text())["instances"][0]
+    item = dict(item, grasps=str(SAMPLE_BIN / item["grasps"]), part=str(PARTS / "hex_plate.stl"),
+                fitness=0.9, rmse_mm=0.2, visible_fraction=0.5)  # fmt: skip
+    path = tmp_path / "POSES.json"
+    path.write_text(json.dumps({"units": "mm", "instances": [item]}))
+    assert main(["-q", "pick", "--scene", scan, "--poses", str(path)]) == 0  # locate's keys
+    for bad, words in (
+        ({"colour": "red"}, "colour"),
+        ({"fitness": 1.5}, "`fitness` must be finite and >= 0 and <= 1"),
+        ({"symmetric_to": [[[1, 0], [0, 1]]]}, "symmetric_to"),
+    ):
+        path.write_text(json.dumps({"units": "mm", "instances": [dict(item, **bad)]}))
+        _refused(capsys, ["pick", "--scene", scan, "--poses", str(path)], "POSES.json", words)
