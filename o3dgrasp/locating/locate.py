@@ -79,6 +79,8 @@ REFINED = 3
 #: A region smaller than this share of a face is not matched to it (too little shows to
 #: fix a pose; such a part is found from a larger region or not at all).
 MIN_FACE_SHOWN = 0.15
+#: ... and at most this many more, the best of each other face of a bent part.
+BENT_EXTRA = 3
 #: The accepted pose must confirm at least this share of the region's pixels.
 MIN_REGION_EXPLAINED = 0.7
 
@@ -222,6 +224,15 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
         if any(_same_placement(models, h, k) for k in kept):
             continue
         kept.append(h)
+    # A bent part's face may be bounded by its own walls (a channel's floor): its outline
+    # leaves the pose loose until the 3-D fit puts the walls on theirs, so the best pose
+    # of each such face goes on, however it ranks.
+    faces = {(k.model_index, k.face_index) for k in kept}
+    for _, h, _ in ranked:
+        key = (h.model_index, h.face_index)
+        if models[h.model_index].bent and key not in faces and len(kept) < REFINED + BENT_EXTRA:
+            faces.add(key)
+            kept.append(h)
     if not kept:
         return None
     refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
