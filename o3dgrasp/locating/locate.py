@@ -187,19 +187,23 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     extent = _diameter(frame.points_2d)
     width = least_width(frame.points_2d)
     slack = 2 * COARSE_MM + 3 * scene.image.pixel_mm  # pixel centres stray past the edge
+    def fits(face, *, inside: bool) -> bool:
+        if region.area_mm2 > 1.1 * face.area_mm2 + 4 * COARSE_MM**2:
+            return False
+        if region.area_mm2 < MIN_FACE_SHOWN * face.area_mm2:
+            return False
+        # A region inside the face is no longer and no wider than it.
+        return not inside or (extent <= 2.0 * face.radius_mm + slack and width <= face.width_mm + slack)
+
+    pairs = [(mi, fi) for mi, m in enumerate(models) for fi, f in enumerate(m.faces)
+             if fits(f, inside=True)]  # fmt: skip
+    if not pairs:  # a region holding a part and a coplanar neighbour is wider than either
+        pairs = [(mi, fi) for mi, m in enumerate(models) for fi, f in enumerate(m.faces)
+                 if fits(f, inside=False)]  # fmt: skip
     candidates = []
-    for mi, model in enumerate(models):
-        for fi, face in enumerate(model.faces):
-            if region.area_mm2 > 1.1 * face.area_mm2 + 4 * COARSE_MM**2:
-                continue
-            if region.area_mm2 < MIN_FACE_SHOWN * face.area_mm2:
-                continue
-            if extent > 2.0 * face.radius_mm + slack:
-                continue
-            if width > face.width_mm + slack:  # a region inside the face fits in it
-                continue
-            candidates += face_hypotheses(frame, face, model_index=mi, face_index=fi,
-                                          turns=turns[mi][fi])  # fmt: skip
+    for mi, fi in pairs:
+        candidates += face_hypotheses(frame, models[mi].faces[fi], model_index=mi, face_index=fi,
+                                      turns=turns[mi][fi])  # fmt: skip
     if not candidates:
         return None
     tol = settings.tolerance_mm

@@ -73,13 +73,14 @@ class ScanScene:
     box: tuple[np.ndarray, np.ndarray] | None = None
 
     def outside(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
-        """Which points lie in the bin's solid (below its floor, beyond a box's walls) by
-        more than *margin_mm*: no part can be there."""
+        """Which points lie in the bin's solid (below its floor, beyond a box's walls below
+        its rim) by more than *margin_mm*: no part can be there."""
         out = np.zeros(len(points_mm), bool)
         if self.box is not None:
             lo, hi = self.box
-            out |= np.any(points_mm[:, :2] < lo[:2] - margin_mm, axis=1)
-            out |= np.any(points_mm[:, :2] > hi[:2] + margin_mm, axis=1)
+            below_rim = points_mm[:, 2] < hi[2] - margin_mm  # above it, a part may stick out
+            out |= below_rim & np.any(points_mm[:, :2] < lo[:2] - margin_mm, axis=1)
+            out |= below_rim & np.any(points_mm[:, :2] > hi[:2] + margin_mm, axis=1)
             out |= points_mm[:, 2] < lo[2] - margin_mm
         if self.floor is not None:
             centre, normal = self.floor
