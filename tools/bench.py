@@ -40,6 +40,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # tools/ is no package: its siblings
 from bench_batch import BATCH_PIXEL_MM, batch_api_worker, batch_loop_worker, batch_section
 from bench_common import ROOT
+from bench_locate import (
+    LOCATE_BINS,
+    LOCATE_INSTANCES,
+    RECIPE_BINS,
+    RECIPE_BUDGET_S,
+    locate_section,
+    locate_worker,
+    recipe_worker,
+)
 from bench_panels import panel_sweep
 from bench_pick import pick_section, pick_worker
 from bench_stages import CONFIGS, stages_section, worker
@@ -52,13 +61,16 @@ STEP_BEGIN, STEP_END = "<!-- bench-step:begin -->", "<!-- bench-step:end -->"
 PANEL_BEGIN, PANEL_END = "<!-- bench-panel:begin -->", "<!-- bench-panel:end -->"
 BATCH_BEGIN, BATCH_END = "<!-- bench-batch:begin -->", "<!-- bench-batch:end -->"
 PICK_BEGIN, PICK_END = "<!-- bench-pick:begin -->", "<!-- bench-pick:end -->"
+LOCATE_BEGIN, LOCATE_END = "<!-- bench-locate:begin -->", "<!-- bench-locate:end -->"
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--runs", type=int, default=5, help="repeats per figure (median)")
+    parser.add_argument(
+        "--runs", type=int, help="repeats per figure (median; default 5, for --locate 3)"
+    )
     parser.add_argument(
         "--only", action="append", choices=list(CONFIGS), help="run only these configurations"
     )
@@ -77,12 +89,53 @@ def main(argv: list[str] | None = None) -> int:
         help="repeats of the catalogue section's batch runs, the fastest kept (default 2)",
     )
     parser.add_argument("--pick", action="store_true", help="only the bin-picking section")
+    parser.add_argument("--locate", action="store_true", help="only the locating section")
+    parser.add_argument(
+        "--locate-bins", type=int, default=LOCATE_BINS, metavar="N",
+        help=f"bins of the locating section, seeds 0 .. N-1 (default {LOCATE_BINS})",
+    )
+    parser.add_argument(
+        "--locate-instances", type=int, default=LOCATE_INSTANCES, metavar="K",
+        help=f"parts per bin (default {LOCATE_INSTANCES})",
+    )
+    parser.add_argument(
+        "--recipe-bins", type=int, default=RECIPE_BINS, metavar="N",
+        help="run Open3D's registration recipe on the first N of those bins, once each "
+        f"(default {RECIPE_BINS}; 0: not at all)",
+    )
+    parser.add_argument(
+        "--recipe-budget", type=float, default=RECIPE_BUDGET_S, metavar="S",
+        help="the recipe starts no registration after S seconds in a bin "
+        f"(default {RECIPE_BUDGET_S:g})",
+    )
+    parser.add_argument("--locate-worker", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--recipe-worker", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--pick-worker", help=argparse.SUPPRESS)
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--step-worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--batch-loop", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--batch-api", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.runs is None:
+        args.runs = 3 if args.locate or args.locate_worker is not None else 5
+    if args.locate_worker is not None:
+        print(json.dumps(locate_worker(args.locate_worker, args.locate_instances, args.runs)))
+        return 0
+    if args.recipe_worker is not None:
+        out = recipe_worker(args.recipe_worker, args.locate_instances, args.recipe_budget)
+        print(json.dumps(out))
+        return 0
+    if args.locate:
+        section, ok = locate_section(
+            runs=args.runs, bins=args.locate_bins, instances=args.locate_instances,
+            recipe_bins=min(args.recipe_bins, args.locate_bins), recipe_budget_s=args.recipe_budget,
+        )  # fmt: skip
+        print(section)
+        if args.write and ok:
+            _write_block(section, LOCATE_BEGIN, LOCATE_END)
+        elif args.write:
+            print(f"not written to {DOC.relative_to(ROOT)}: some bins failed (see above)")
+        return 0 if ok else 1
     if args.batch_loop:
         print(json.dumps(batch_loop_worker(args.batch_pixel)))
         return 0
