@@ -40,7 +40,7 @@ from bench_common import BENCH, CACHE, Machine
 LOCATE_BINS = 10
 LOCATE_INSTANCES = 10
 RECIPE_BINS = 3
-RECIPE_BUDGET_S = 40.0
+RECIPE_BUDGET_S = 90.0
 LOCATE_BOX = "0,0,0,450,330,150"
 #: What the whole command's start-up is taken to be: the interpreter, o3dgrasp's command
 #: line, the locate modules with their imports (numpy, scipy.fft) and Open3D.
@@ -98,7 +98,6 @@ def _score(reported, truth, meshes) -> dict:
         "precision": score.precision,
         "median_error_mm": score.median_error_mm,
         "errors_mm": [i.error_mm for i in score.instances if i.found],
-        "table": score.table(),
     }
 
 
@@ -136,8 +135,8 @@ def locate_worker(seed: int, instances: int, runs: int) -> dict:
         walls.append(time.perf_counter() - t0)
         for k, v in result.timings_s.items():
             stages.setdefault(k, []).append(v)
-        first = first or result
-        del result
+        if first is None:
+            first = result  # scored; the others only timed
     peak = _peak_rss_mb()
     reported = [(Path(parts[i.part_index].path).name, i.world_from_object) for i in first.instances]
     return {
