@@ -230,7 +230,7 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
         kept.append(h)
     # A bent part's face may be bounded by its own walls (a channel's floor): its outline
     # leaves the pose loose until the 3-D fit puts the walls on theirs, so the best pose
-    # of each such face goes on, however it ranks.
+    # of each such face goes on, however it ranks (a channel upside down ranks first).
     faces = {(k.model_index, k.face_index) for k in kept}
     for _, h, _ in ranked:
         key = (h.model_index, h.face_index)

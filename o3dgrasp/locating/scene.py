@@ -71,6 +71,8 @@ class ScanScene:
     point_pixel: np.ndarray
     floor: tuple[np.ndarray, np.ndarray] | None = None
     box: tuple[np.ndarray, np.ndarray] | None = None
+    surface: tuple[np.ndarray, np.ndarray] | None = None
+    """The seen pixels that are not the bin's and have a normal: points and normals."""
 
     def outside(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
         """Which points lie in the bin's solid (below its floor, beyond a box's walls below
@@ -134,8 +136,10 @@ def read_scene(
             floor_plane = (r.centre_mm, r.normal if r.normal @ up > 0 else -r.normal)
             regions = regions[:floor] + regions[floor + 1 :]
     box = bin_geometry.box_mm if bin_geometry is not None else None
+    on_parts = np.flatnonzero(valid & ~bin_mask & np.isfinite(normals[:, 0]))
     return ScanScene(image, world, normals, valid, bin_mask, labels, pixel_area, tuple(regions),
-                     points_mm, point_pixel, floor_plane, box)  # fmt: skip
+                     points_mm, point_pixel, floor_plane, box,
+                     (world[on_parts], normals[on_parts]))  # fmt: skip
 
 
 def _pixel_points(image: RangeImage) -> tuple[np.ndarray, np.ndarray]:

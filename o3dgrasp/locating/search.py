@@ -319,7 +319,7 @@ def _align_edges(edges_2d: np.ndarray, face: Face, angle: float, shift: np.ndarr
 
 
 #: The fine alignment uses at most about this many points near the outline.
-_MAX_FIT_POINTS = 2500
+_MAX_FIT_POINTS = 1500
 
 
 def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarray):
@@ -373,7 +373,7 @@ def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarra
             grad_theta = float(np.sum(g * (rel @ drot)))
             return float(value.sum()), np.array([grad_theta, grad_t[0], grad_t[1]])
 
-        result = minimize(loss, x, jac=True, method="BFGS", options={"maxiter": 15, "gtol": 1e-3})
+        result = minimize(loss, x, jac=True, method="BFGS", options={"maxiter": 12, "gtol": 1e-3})
         if np.all(np.isfinite(result.x)):
             x = result.x
             mean_loss = float(result.fun) / len(p)
@@ -402,7 +402,7 @@ def _pose(frame: RegionFrame, object_from_face: np.ndarray, theta: float, shift)
 
 
 #: The point-to-plane ICP's pairing radius, step by step, mm.
-_ICP_RADII_MM = (8.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.5, 1.0, 1.0)
+_ICP_RADII_MM = (8.0, 5.0, 3.0, 2.0, 1.5, 1.0)
 
 
 def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: np.ndarray,
@@ -422,10 +422,9 @@ def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: 
     pose = world_from_object.copy()
     x = samples_mm @ pose[:3, :3].T + pose[:3, 3]
     lo, hi = x.min(axis=0) - 5.0, x.max(axis=0) + 5.0
-    near = np.flatnonzero(scene.valid & ~scene.bin_mask)
-    q = scene.points[near]
-    keep = np.all((q >= lo) & (q <= hi), axis=1) & np.isfinite(scene.normals[near, 0])
-    target, normals = q[keep], scene.normals[near[keep]]
+    q, qn = scene.surface
+    keep = np.all((q >= lo) & (q <= hi), axis=1)
+    target, normals = q[keep], qn[keep]
     if len(target) < 50:
         return pose
     tree = cKDTree(target)
