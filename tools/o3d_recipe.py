@@ -33,6 +33,8 @@ import time
 
 import numpy as np
 
+from o3dgrasp.testing import meshes
+
 #: The recipe's voxel, mm (the tutorial's ``voxel_size``).
 VOXEL_MM = 2.0
 #: Points this near the bin's floor or walls (or beyond them) are the bin's, mm; as
@@ -81,11 +83,7 @@ def surface_samples(vertices, triangles, *, per_mm2: float = SAMPLES_PER_MM2, se
     normal = cross / np.maximum(double_area, 1e-300)[:, None]
     count = rng.poisson(0.5 * double_area * per_mm2)
     which = np.repeat(np.arange(len(tri)), count)
-    a, b = rng.random(len(which)), rng.random(len(which))
-    flip = a + b > 1
-    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
-    t = tri[which]
-    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+    points = meshes.random_triangle_points(tri, which, rng)
     return points, normal[which]
 
 

@@ -101,11 +101,7 @@ def _surface_points(vertices: np.ndarray, triangles: np.ndarray, per_mm2: float)
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     count = np.ceil(area * per_mm2).astype(np.int64)
     which = np.repeat(np.arange(len(tri)), count)
-    a, b = rng.random(len(which)), rng.random(len(which))
-    flip = a + b > 1
-    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
-    t = tri[which]
-    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+    points = meshes.random_triangle_points(tri, which, rng)
     return np.concatenate([vertices, points])
 
 

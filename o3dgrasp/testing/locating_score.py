@@ -22,6 +22,7 @@ import numpy as np
 
 from .._open3d import import_open3d
 from ..errors import InvalidInputError
+from . import meshes
 
 __all__ = [
     "InstanceScore",
@@ -42,11 +43,7 @@ def _surface_samples(vertices: np.ndarray, triangles: np.ndarray, samples: int) 
     tri = vertices[triangles]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     which = rng.choice(len(tri), size=int(samples), p=area / area.sum())
-    a, b = rng.random(len(which)), rng.random(len(which))
-    flip = a + b > 1
-    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
-    t = tri[which]
-    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+    points = meshes.random_triangle_points(tri, which, rng)
     return np.concatenate([vertices, points])
 
 

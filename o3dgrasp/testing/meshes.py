@@ -35,6 +35,7 @@ __all__ = [
     "extrude_polygon",
     "extrude_profile",
     "random_rigid_transform",
+    "random_triangle_points",
     "rectangle",
     "revolve_profile",
     "stadium",
@@ -443,6 +444,16 @@ def transform_vertices(vertices, matrix) -> np.ndarray:
     if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0]):
         raise InvalidInputError(f"matrix last row must be [0, 0, 0, 1], got {m[3].tolist()}")
     return v @ m[:3, :3].T + m[:3, 3]
+
+
+def random_triangle_points(corners: np.ndarray, which: np.ndarray, rng) -> np.ndarray:
+    """Points uniform in the triangles ``corners[which]`` (``corners``: (M, 3, 3)), one per
+    entry of *which*: two uniform numbers folded into the triangle."""
+    a, b = rng.random(len(which)), rng.random(len(which))
+    flip = a + b > 1
+    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+    t = corners[which]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
 
 
 def random_rigid_transform(rng=None, *, max_translation_mm: float = 500.0) -> np.ndarray:
