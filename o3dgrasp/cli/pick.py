@@ -229,7 +229,7 @@ def _located_scene(args: argparse.Namespace, settings: PickSettings, outputs):
         raise InvalidInputError(str(exc).replace("`min_fitness`", "`--min-fitness`")) from None
     located = locate_parts(scan, list(parts), settings=how, bin_geometry=bin_geometry,
                            scan_path=args.scene, units=units)  # fmt: skip
-    return located, located_scene(scan, args.scene, located, grasps, bin=bin_geometry,
+    return located, located_scene(scan, located, grasps, scan_path=args.scene, bin=bin_geometry,
                                   poses_path="<located>")  # fmt: skip
 
 

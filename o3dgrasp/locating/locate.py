@@ -108,7 +108,7 @@ def locate_parts(
     up = np.asarray(settings.up, np.float64)
     up = up / np.linalg.norm(up)
     turns = [[_turn_order(g, f.normal) for f in m.faces] for m, g in zip(models, groups, strict=True)]
-    found, explained = _search(scene, models, settings, up, turns)
+    found, explained = _search(scene, models, settings=settings, up=up, turns=turns)
     timings["search"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     instances = []
@@ -125,7 +125,7 @@ def locate_parts(
         mine = (point_pixel >= 0) & (owner[np.maximum(point_pixel, 0)] == k)
         labels[mine] = k
         rmse = _rmse(models[mi], pose, scan_mm[mine & np.isin(point_pixel, check.seen_pixels)],
-                     3.0 * settings.tolerance_mm)  # fmt: skip
+                     within_mm=3.0 * settings.tolerance_mm)  # fmt: skip
         instances.append(
             LocatedInstance(
                 id=f"{parts[mi].name}_{counts[mi]}",
@@ -146,7 +146,7 @@ def locate_parts(
     )  # fmt: skip
 
 
-def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings, up, turns):
+def _search(scene: ScanScene, models: list[PartModel], *, settings: LocateSettings, up, turns):
     explained = np.zeros(scene.valid.size, bool)
     queue: list[Region] = list(scene.regions)
     found = []
@@ -159,13 +159,14 @@ def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings,
             continue
         if len(left) < len(region.pixels):
             centre, normal, rms = fit_plane(scene.points[left])
-            area = plane_area(scene.image, left, scene.points[left], normal)
+            area = plane_area(scene.image, scene.points[left], normal)
             if area < MIN_REGION_MM2:
                 continue
             region = Region(left, centre, normal, rms, area)
         if region.rms_mm > MAX_PLANE_RMS_MM:
             continue
-        best = _best_pose(scene, region, models, settings, up, explained, turns)
+        best = _best_pose(scene, region, models, settings=settings, up=up, explained=explained,
+                          turns=turns)  # fmt: skip
         if best is None:
             continue
         mi, pose, check = best
@@ -175,15 +176,15 @@ def _search(scene: ScanScene, models: list[PartModel], settings: LocateSettings,
         found.append((mi, pose, check, pixels))
         rest = region.pixels[~explained[region.pixels]]
         if len(rest) and len(rest) < len(region.pixels):
-            area = plane_area(scene.image, rest, scene.points[rest], region.normal)
+            area = plane_area(scene.image, scene.points[rest], region.normal)
             if area >= MIN_REGION_MM2:
                 queue.append(Region(rest, region.centre_mm, region.normal, region.rms_mm, area))
     return found, explained
 
 
-def _best_pose(scene, region: Region, models, settings: LocateSettings, up, explained, turns):
+def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, explained, turns):
     margin = max(f.radius_mm for m in models for f in m.faces) + COARSE_MM
-    frame = region_frame(scene, region, region.pixels, settings.step_mm, margin_mm=margin)
+    frame = region_frame(scene, region, region.pixels, step_mm=settings.step_mm, margin_mm=margin)
     extent = _diameter(frame.points_2d)
     width = least_width(frame.points_2d)
     slack = 2 * COARSE_MM + 3 * scene.image.pixel_mm  # pixel centres stray past the edge
@@ -240,7 +241,7 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     if not kept:
         return None
     refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
-    refined = [_surface_fit(scene, models[h.model_index], h, settings, up) for h in refined]
+    refined = [_surface_fit(scene, models[h.model_index], h, settings=settings, up=up) for h in refined]
     refined = [h for h in refined if np.isfinite(h.world_from_object).all()]
     if not refined:
         return None
@@ -271,8 +272,8 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     ):
         return None
     model = models[top.model_index]
-    continued, fixed = check_outline(scene, model, model.faces[top.face_index],
-                                     top.world_from_object, step_mm=settings.step_mm)  # fmt: skip
+    continued, fixed = check_outline(scene, model, top.world_from_object,
+                                     face=model.faces[top.face_index], step_mm=settings.step_mm)  # fmt: skip
     _log.debug("outline: continues on the plane at %.2f of its points; fixed by %.0f mm", continued,
                fixed)  # fmt: skip
     if continued > MAX_CONTINUED or (fixed < MIN_FIXED_MM and not model.bent):
@@ -281,7 +282,7 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
         return None
     for score, h, c in final[1:]:
-        if not _rival(check, top_score, c, score) or _same_placement(
+        if not _rival(check, c, best_score=top_score, score=score) or _same_placement(
             models, top, h, mm=NEAR_PLACEMENT_MM
         ):
             continue
@@ -295,7 +296,7 @@ def _best_pose(scene, region: Region, models, settings: LocateSettings, up, expl
     return top.model_index, top.world_from_object, check
 
 
-def _rival(best, best_score: float, other, score: float) -> bool:
+def _rival(best, other, *, best_score: float, score: float) -> bool:
     """Whether another pose may explain the scan about as well as the best one: it scores
     nearly as well and hides little more of what the sensor sees behind it.  (It is a
     rival when it also puts its surface under about as many pixels the best one does not
@@ -306,7 +307,7 @@ def _rival(best, best_score: float, other, score: float) -> bool:
     return other.through_mm2 <= best.through_mm2 + RIVAL_THROUGH_MM2
 
 
-def _surface_fit(scene, model: PartModel, h, settings: LocateSettings, up):
+def _surface_fit(scene, model: PartModel, h, *, settings: LocateSettings, up):
     """*h* refined in 3-D on the samples the scan sees (bent parts only: a flat part's
     outline fit is the better one)."""
     if not model.bent:
@@ -402,7 +403,7 @@ def _rigid(m: np.ndarray) -> np.ndarray:
     return out
 
 
-def _rmse(model: PartModel, pose: np.ndarray, points: np.ndarray, within_mm: float) -> float:
+def _rmse(model: PartModel, pose: np.ndarray, points: np.ndarray, *, within_mm: float) -> float:
     """RMS distance to the posed part of the scan points that confirm it (within reach of
     its surface, in the pixels where it is seen)."""
     inv = np.linalg.inv(pose)

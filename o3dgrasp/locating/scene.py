@@ -116,7 +116,7 @@ def read_scene(
     pixel_area[valid] = _pixel_footprint(image, world[valid]) / np.maximum(cos[valid], 0.25)
     up = np.asarray(settings.up, np.float64)
     up = up / np.linalg.norm(up)
-    bin_mask = _bin_pixels(world, valid, bin_geometry, up)
+    bin_mask = _bin_pixels(world, valid, bin_geometry)
     # A pixel's point is its centre at the median depth: on a surface at an angle to the
     # rays it lies off the surface by up to half a pixel times the sine of that angle.
     slack = 0.5 * image.pixel_mm * np.sqrt(np.clip(1.0 - cos * cos, 0.0, 1.0))
@@ -124,7 +124,7 @@ def read_scene(
                       step_mm=settings.step_mm, slack_mm=slack.reshape(h, w))  # fmt: skip
     point_pixel, _, _ = image.lookup(points_mm)
     regions = _regions(labels, world, pixel_area)
-    regions = _grow(regions, labels, world, valid & ~bin_mask, (h, w), step_mm=settings.step_mm,
+    regions = _grow(regions, labels, world, usable=valid & ~bin_mask, shape=(h, w), step_mm=settings.step_mm,
                     image=image, raw=(points_mm, point_pixel))  # fmt: skip
     floor_plane = None
     if bin_geometry is None:
@@ -194,7 +194,7 @@ def _normals(grid: np.ndarray, view: SensorView, *, window: int = 5) -> np.ndarr
     return out
 
 
-def _bin_pixels(world, valid, bin_geometry: BinGeometry | None, up: np.ndarray) -> np.ndarray:
+def _bin_pixels(world, valid, bin_geometry: BinGeometry | None) -> np.ndarray:
     out = np.zeros(len(world), bool)
     if bin_geometry is None:
         return out
@@ -277,17 +277,16 @@ def _regions(labels: np.ndarray, world: np.ndarray, pixel_area: np.ndarray) -> l
     return out
 
 
-def plane_area(scene_or_image, pixels: np.ndarray, points: np.ndarray, normal: np.ndarray) -> float:
-    """The area of *pixels* on the plane of *normal* (each pixel's footprint over the
-    cosine between the plane and its ray), mm²."""
-    image = scene_or_image
+def plane_area(image: RangeImage, points: np.ndarray, normal: np.ndarray) -> float:
+    """The area of the pixels whose points are *points* on the plane of *normal* (each
+    pixel's footprint over the cosine between the plane and its ray), mm²."""
     view = image.view
     rays = view.directions(points)
     cos = np.maximum(np.abs(rays @ normal), 0.2)
     return float((_pixel_footprint(image, points) / cos).sum())
 
 
-def _grow(regions, labels, world, usable, shape, *, step_mm: float, image, raw, rounds: int = 3):
+def _grow(regions, labels, world, *, usable, shape, step_mm: float, image, raw, rounds: int = 3):
     """Add to each region the unlabelled pixels next to it that lie on its plane (within
     half a step): the rim whose normals straddle an edge."""
     if not regions:
@@ -335,11 +334,12 @@ def _grow(regions, labels, world, usable, shape, *, step_mm: float, image, raw, 
         if off.any():
             on = pix[~off]
             if len(on) >= 3:
-                centre, normal, rms = fit_plane_raw(points, point_pixel, on, centre, normal, step_mm)
-                out.append(Region(on, centre, normal, rms, plane_area(image, on, world[on], normal)))
-            out += _pieces(pix[off], shape, world, image, points, point_pixel, step_mm)
+                centre, normal, rms = fit_plane_raw(points, point_pixel, on, centre=centre, normal=normal, step_mm=step_mm)
+                out.append(Region(on, centre, normal, rms, plane_area(image, world[on], normal)))
+            out += _pieces(pix[off], shape, world, image=image, points=points,
+                           point_pixel=point_pixel, step_mm=step_mm)
             continue
-        out.append(Region(pix, centre, normal, rms, plane_area(image, pix, world[pix], normal)))
+        out.append(Region(pix, centre, normal, rms, plane_area(image, world[pix], normal)))
     out.sort(key=lambda r: -r.area_mm2)
     return [r for r in out if r.area_mm2 >= MIN_REGION_MM2]
 
@@ -350,7 +350,7 @@ def _slack(image, points, normal) -> np.ndarray:
     return 0.5 * image.pixel_mm * np.sqrt(np.clip(1.0 - cos * cos, 0.0, 1.0))
 
 
-def fit_plane_raw(points, point_pixel, pixels, centre, normal, step_mm):
+def fit_plane_raw(points, point_pixel, pixels, *, centre, normal, step_mm: float):
     """The plane of the scan's own points in *pixels*, near a first plane."""
     mine = np.zeros(int(point_pixel.max(initial=-1)) + 2, bool)
     mine[pixels] = True
@@ -358,7 +358,7 @@ def fit_plane_raw(points, point_pixel, pixels, centre, normal, step_mm):
     return refit_plane(points[sel], centre, normal, step_mm=step_mm)
 
 
-def _pieces(pixels, shape, world, image, points, point_pixel, step_mm) -> list[Region]:
+def _pieces(pixels, shape, world, *, image, points, point_pixel, step_mm: float) -> list[Region]:
     """The 8-connected pieces of *pixels*, each a region with its own plane."""
     from scipy import ndimage
 
@@ -373,8 +373,8 @@ def _pieces(pixels, shape, world, image, points, point_pixel, step_mm) -> list[R
         if len(pix) < 3:
             continue
         centre, normal, _ = fit_plane(world[pix])
-        centre, normal, rms = fit_plane_raw(points, point_pixel, pix, centre, normal, step_mm)
-        out.append(Region(pix, centre, normal, rms, plane_area(image, pix, world[pix], normal)))
+        centre, normal, rms = fit_plane_raw(points, point_pixel, pix, centre=centre, normal=normal, step_mm=step_mm)
+        out.append(Region(pix, centre, normal, rms, plane_area(image, world[pix], normal)))
     return out
 
 

@@ -76,7 +76,7 @@ class Hypothesis:
 
 
 def region_frame(
-    scene: ScanScene, region: Region, pixels: np.ndarray, step_mm: float, *, margin_mm: float
+    scene: ScanScene, region: Region, pixels: np.ndarray, *, step_mm: float, margin_mm: float
 ) -> RegionFrame:
     """The region's plane frame and its 2-D rasters' inputs (see the module docstring)."""
     view = scene.view
@@ -91,8 +91,8 @@ def region_frame(
     axes = np.stack([b1, b2], axis=1)
     pts = scene.points[pixels]
     points_2d = (pts - centre) @ axes
-    edges = _down_edges(scene, pixels, centre, normal, step_mm)
-    on_plane = _on_plane(scene, edges, centre, normal) if len(edges) else np.zeros((0, 3))
+    edges = _down_edges(scene, pixels, centre=centre, normal=normal, step_mm=step_mm)
+    on_plane = _on_plane(scene, edges, centre=centre, normal=normal) if len(edges) else np.zeros((0, 3))
     edges_2d = (on_plane[np.isfinite(on_plane[:, 0])] - centre) @ axes
     # Only the pixels of the image window around the region can matter.
     window = _window(scene, pixels, margin_mm)
@@ -100,7 +100,7 @@ def region_frame(
     height = (scene.points[window] - centre) @ normal
     with np.errstate(invalid="ignore"):
         far = window[scene.valid[window] & (height < -step_mm)]
-    hit = _ray_plane(scene, scene.points[far], centre, normal)
+    hit = _ray_plane(scene, scene.points[far], centre=centre, normal=normal)
     through_2d = (hit[np.isfinite(hit[:, 0])] - centre) @ axes
     # The scan's own points, for aligning the outline finer than a pixel: those on the
     # plane in the region's pixels, and those beyond it seen near the region.
@@ -117,7 +117,7 @@ def region_frame(
     raw_plane = (raw[plane & ~on] - centre) @ axes  # on the plane, outside the region
     lo = points_2d.min(axis=0) - margin_mm
     hi = points_2d.max(axis=0) + margin_mm
-    cross = _ray_plane(scene, raw[raw_h < -step_mm], centre, normal)
+    cross = _ray_plane(scene, raw[raw_h < -step_mm], centre=centre, normal=normal)
     raw_through = (cross[np.isfinite(cross[:, 0])] - centre) @ axes
     raw_through = raw_through[np.all((raw_through >= lo) & (raw_through <= hi), axis=1)]
     return RegionFrame(centre, b1, b2, normal, points_2d, edges_2d, through_2d, raw_on,
@@ -136,7 +136,7 @@ def _window(scene: ScanScene, pixels: np.ndarray, margin_mm: float) -> np.ndarra
     return (rr * w + cc).ravel()
 
 
-def _down_edges(scene: ScanScene, pixels, centre, normal, step_mm: float) -> np.ndarray:
+def _down_edges(scene: ScanScene, pixels, *, centre, normal, step_mm: float) -> np.ndarray:
     """Image coordinates (mm, ``(K, 2)``) of the midpoints between the region's pixels and
     their neighbours more than a step beyond its plane."""
     h, w = scene.shape
@@ -162,7 +162,7 @@ def _down_edges(scene: ScanScene, pixels, centre, normal, step_mm: float) -> np.
     return img.origin_uv + rc[:, ::-1] * img.pixel_mm
 
 
-def _on_plane(scene: ScanScene, uv: np.ndarray, centre, normal) -> np.ndarray:
+def _on_plane(scene: ScanScene, uv: np.ndarray, *, centre, normal) -> np.ndarray:
     """Where the sensor's rays through image points *uv* meet the plane."""
     view = scene.view
     if view.orthographic:
@@ -172,16 +172,16 @@ def _on_plane(scene: ScanScene, uv: np.ndarray, centre, normal) -> np.ndarray:
         base = np.broadcast_to(view.position_mm, (len(uv), 3))
         direction = uv[:, :1] * view.e1 + uv[:, 1:] * view.e2 + view.focal_mm * view.axis
         direction = direction / np.linalg.norm(direction, axis=1, keepdims=True)
-    return _intersect(base, direction, centre, normal)
+    return _intersect(base, direction, centre=centre, normal=normal)
 
 
-def _ray_plane(scene: ScanScene, points, centre, normal) -> np.ndarray:
+def _ray_plane(scene: ScanScene, points, *, centre, normal) -> np.ndarray:
     """Where the sensor's rays to *points* cross the plane (NaN: along it)."""
     d = scene.view.directions(points)
-    return _intersect(points, d, centre, normal)
+    return _intersect(points, d, centre=centre, normal=normal)
 
 
-def _intersect(base, direction, centre, normal) -> np.ndarray:
+def _intersect(base, direction, *, centre, normal) -> np.ndarray:
     denom = direction @ normal
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = ((centre - base) @ normal) / denom
@@ -198,27 +198,27 @@ def face_hypotheses(
     lo = frame.points_2d.min(axis=0) - face.radius_mm - cell
     hi = frame.points_2d.max(axis=0) + face.radius_mm + cell
     shape = np.ceil((hi - lo) / cell).astype(np.int64)[::-1]  # rows ~ y, cols ~ x
-    grid = _raster_points(frame.points_2d, lo, cell, shape, close=True)
-    through = _raster_points(frame.through_2d, lo, cell, shape, close=False)
+    grid = _raster_points(frame.points_2d, lo, cell=cell, shape=shape, close=True)
+    through = _raster_points(frame.through_2d, lo, cell=cell, shape=shape, close=False)
     score_grid = grid - THROUGH_WEIGHT * through * (grid == 0)
-    peaks = _coarse_peaks(score_grid, face, cell, size, turns)
+    peaks = _coarse_peaks(score_grid, face, cell=cell, size=size, turns=turns)
     out = []
     for angle, si, sj in peaks:
         t = lo + (np.array([sj, si]) + size // 2 + 0.5) * cell
-        theta, shift = _align_edges(frame.edges_2d, face, angle, t)
-        pose = _pose(frame, face.frame, theta, shift)
+        theta, shift = _align_edges(frame.edges_2d, face, angle=angle, shift=t)
+        pose = _pose(frame, face.frame, theta=theta, shift=shift)
         out.append(Hypothesis(model_index, face_index, pose, theta, shift))
     return out
 
 
 def refine(frame: RegionFrame, face: Face, h: Hypothesis) -> Hypothesis:
     """*h* aligned on the scan's own points (:func:`_align_points`)."""
-    theta, shift, loss = _align_points(frame, face, h.theta, h.shift)
-    pose = _pose(frame, face.frame, theta, shift)
+    theta, shift, loss = _align_points(frame, face, theta=h.theta, shift=h.shift)
+    pose = _pose(frame, face.frame, theta=theta, shift=shift)
     return Hypothesis(h.model_index, h.face_index, pose, theta, shift, loss)
 
 
-def _raster_points(points_2d, lo, cell, shape, *, close: bool) -> np.ndarray:
+def _raster_points(points_2d, lo, *, cell: float, shape, close: bool) -> np.ndarray:
     import cv2
 
     out = np.zeros(tuple(shape), np.float32)
@@ -235,12 +235,12 @@ def _raster_points(points_2d, lo, cell, shape, *, close: bool) -> np.ndarray:
 _FFT_SIZES = tuple(sorted({scipy.fft.next_fast_len(round(48 * 1.25**k), real=True) for k in range(24)}))
 
 
-def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int, turns: int):
+def _coarse_peaks(score_grid: np.ndarray, face: Face, *, cell: float, size: int, turns: int):
     """(angle rad, shift row, shift col) of the best distinct correlation peaks."""
     gh, gw = score_grid.shape
     # One square FFT size from a short list, so that a face's spectra serve many regions.
     lh = lw = next(n for n in _FFT_SIZES if n >= max(gh, gw) + size - 1)
-    spectra = _face_spectra(face, cell, size, lh, lw, turns)
+    spectra = _face_spectra(face, cell=cell, size=size, shape=(lh, lw), turns=turns)
     g = scipy.fft.rfft2(score_grid.astype(np.float32), s=(lh, lw), workers=-1)
     corr = scipy.fft.irfft2(spectra * g[None], s=(lh, lw), workers=-1)
     # Only shifts that keep the model's centre on the grid.
@@ -268,12 +268,13 @@ def _coarse_peaks(score_grid: np.ndarray, face: Face, cell: float, size: int, tu
     return picked
 
 
-def _face_spectra(face: Face, cell: float, size: int, lh: int, lw: int, turns: int) -> np.ndarray:
+def _face_spectra(face: Face, *, cell: float, size: int, shape: tuple[int, int], turns: int) -> np.ndarray:
     """Conjugate spectra of the face's material turned every step over a 1/*turns* of a
     turn (the part turned by that about the face's normal is itself; cached on the face):
     one mask rasterised 4 x finer, turned (bilinear) and averaged down to each cell."""
     import cv2
 
+    lh, lw = shape
     key = ("spectra", round(cell, 9), size, lh, lw, turns)
     cached = face._masks.get(key)
     if cached is not None:
@@ -294,7 +295,7 @@ def _face_spectra(face: Face, cell: float, size: int, lh: int, lw: int, turns: i
     return spectra
 
 
-def _align_edges(edges_2d: np.ndarray, face: Face, angle: float, shift: np.ndarray):
+def _align_edges(edges_2d: np.ndarray, face: Face, *, angle: float, shift: np.ndarray):
     """2-D ICP of the face's outline onto the region's down-step edges."""
     from scipy.spatial import cKDTree
 
@@ -322,7 +323,7 @@ def _align_edges(edges_2d: np.ndarray, face: Face, angle: float, shift: np.ndarr
 _MAX_FIT_POINTS = 1500
 
 
-def _align_points(frame: RegionFrame, face: Face, theta: float, shift: np.ndarray):
+def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.ndarray):
     """Refine the turn and shift on the scan's own points: those on the plane should lie on
     the face's material, those seen beyond it off it (a logistic fit of the outline, with
     a narrowing width); a fraction of the point spacing, where the pixels give one pixel.
@@ -391,7 +392,7 @@ def _procrustes_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray]
     return theta, md - rot @ ms
 
 
-def _pose(frame: RegionFrame, object_from_face: np.ndarray, theta: float, shift) -> np.ndarray:
+def _pose(frame: RegionFrame, object_from_face: np.ndarray, *, theta: float, shift) -> np.ndarray:
     """``world_from_object`` for the face turned by *theta* and moved by *shift* in the plane."""
     turn = np.eye(4)
     c, s = math.cos(theta), math.sin(theta)

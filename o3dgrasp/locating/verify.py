@@ -123,9 +123,9 @@ def _per_sample(facing: np.ndarray, among_facing: np.ndarray) -> np.ndarray:
 
 
 def check_outline(
-    scene: ScanScene, model: PartModel, face: Face, world_from_object: np.ndarray, *,
+    scene: ScanScene, model: PartModel, world_from_object: np.ndarray, *, face: Face,
     step_mm: float,
-) -> tuple[float, int]:  # fmt: skip
+) -> tuple[float, float]:  # fmt: skip
     """The posed face's outline against the scan just outside it.
 
     Outside each outline point (along the outline's normal in the face's plane, by

@@ -254,10 +254,10 @@ def load_scene(
 
 def located_scene(
     scan_mm: np.ndarray,
-    scan_path: str,
     located,
     grasps: dict[str, GraspsFile],
     *,
+    scan_path: str,
     bin: BinGeometry | None,
     poses_path: str,
 ) -> BinScene:
