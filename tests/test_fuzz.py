@@ -117,8 +117,23 @@ def test_the_command_line_survives_hostile_files_of_every_format(tmp_path):
         n = 2 if name in _TWO_CLI_CASES else 1
         picked = random.Random(f"{SEED}:{name}:cli").sample(list(fuzz.MUTATIONS), n)
         cases += fuzz.make_cases(tmp_path / name, [name], n, seed=SEED, mutations=picked)
-    outcomes = fuzz.run_cli_cases(cases, jobs=2, timeout_s=120.0)
+    # Forked from a process that has imported the command line: each case still its own
+    # process (test_the_reported_obj_that_crashed_gives_one_line runs one from scratch).
+    outcomes = fuzz.run_cli_cases(cases, jobs=2, timeout_s=120.0, warm=True)
     assert not _failures(outcomes), _failures(outcomes)
+
+
+def test_a_forked_case_is_judged_as_a_fresh_process_judges_it(tmp_path):
+    # The warm runner against the slow, obviously right one: each case in a fresh
+    # `python -m o3dgrasp`: a clean run, a refusal, and a case killed at its time limit.
+    cases = fuzz.seed_cases(tmp_path / "ok", ["stl_binary"])[:1]
+    cases += fuzz.make_cases(tmp_path / "stl", ["stl_binary"], 1, seed=SEED, mutations=["truncate"])
+    warm = fuzz.run_cli_cases(cases, jobs=1, timeout_s=120.0, warm=True)
+    cold = [fuzz.run_cli(c, timeout_s=120.0) for c in cases]
+    assert [(o.verdict, o.detail) for o in warm] == [(o.verdict, o.detail) for o in cold]
+    assert [o.verdict for o in warm] == ["ok", "error"]
+    hung = fuzz.run_cli_cases(cases[:1], timeout_s=0.001, warm=True)
+    assert hung[0].verdict == "hang"
 
 
 def test_the_reported_obj_that_crashed_gives_one_line(tmp_path):

@@ -40,6 +40,7 @@ from fuzz_run import (
     run_cli,
     run_cli_cases,
     run_read_cases,
+    zygote_main,
 )
 from fuzz_seeds import FORMATS, Format
 
@@ -89,10 +90,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--readers-only", action="store_true",
                         help="read mode: stop after the reader (no scan pipeline, no make_part "
                              "splitting into bodies)")
+    parser.add_argument("--warm", action="store_true",
+                        help="cli mode: fork each case from a process that has imported the "
+                             "command line (no interpreter start per case)")
     parser.add_argument("--child", metavar="LISTING", help=argparse.SUPPRESS)
+    parser.add_argument("--zygote", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
         return read_listing(args.child, pipeline=not args.readers_only)
+    if args.zygote:
+        return zygote_main()
     if args.list:
         for f in FORMATS.values():
             print(f"{f.name:16s} {f.suffix:6s} {f.kind}")
@@ -115,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
                       f"{o.detail}", flush=True)
 
         if args.mode == "cli":
-            outcomes = run_cli_cases(cases, jobs=args.jobs, timeout_s=args.timeout, progress=show)
+            outcomes = run_cli_cases(cases, jobs=args.jobs, timeout_s=args.timeout, progress=show,
+                                     warm=args.warm)
         else:
             outcomes = run_read_cases(cases, timeout_s=args.timeout,
                                       pipeline=not args.readers_only, progress=show)

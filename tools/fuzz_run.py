@@ -1,6 +1,12 @@
 """Running tools/fuzz.py's cases and judging them: each through the real command line
 (``o3dgrasp grasp/evaluate``, one child process a case), or many through the readers in
 one long-lived child (``fuzz.py --child``), restarted when a case kills or hangs it.
+
+With ``warm=True`` the command-line cases run in children forked from one process that has
+imported o3dgrasp's command line and its libraries (``fuzz.py --zygote``): each case is
+still its own process (a native crash or a hang kills only it, and is judged as it would
+be), running ``o3dgrasp.cli.main`` on the case's arguments as the ``o3dgrasp`` script does,
+without paying the interpreter's start and the imports again.
 """
 
 from __future__ import annotations
@@ -109,16 +115,137 @@ def run_cli(case: Case, *, timeout_s: float = 60.0) -> Outcome:
 
 
 def run_cli_cases(cases: list[Case], *, jobs: int = 1, timeout_s: float = 60.0,
-                  progress: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+                  progress: Callable[[Outcome], None] | None = None,
+                  warm: bool = False) -> list[Outcome]:
+    """Every case through the command line, *jobs* at a time (``warm``: forked from a
+    process that has imported it; see the module docstring)."""
+    import threading
     from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        outcomes = []
-        for outcome in pool.map(lambda c: run_cli(c, timeout_s=timeout_s), cases):
-            outcomes.append(outcome)
-            if progress:
-                progress(outcome)
+    local = threading.local()
+    zygotes: list[_Zygote] = []
+
+    def one(case: Case) -> Outcome:
+        if not warm:
+            return run_cli(case, timeout_s=timeout_s)
+        if getattr(local, "zygote", None) is None:
+            local.zygote = _Zygote()
+            zygotes.append(local.zygote)
+        return local.zygote.run(case, timeout_s=timeout_s)
+
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+            outcomes = []
+            for outcome in pool.map(one, cases):
+                outcomes.append(outcome)
+                if progress:
+                    progress(outcome)
+    finally:
+        for z in zygotes:
+            z.close()
     return outcomes
+
+
+class _Zygote:
+    """A process that has imported the command line; it forks a child per case."""
+
+    def __init__(self) -> None:
+        self.child = subprocess.Popen(
+            [sys.executable, str(FUZZ), "--zygote"], stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, env=_environment(), cwd=ROOT, text=True,
+        )
+        if self.child.stdout.readline().strip() != "READY":
+            raise RuntimeError("the fuzz zygote did not start")
+
+    def run(self, case: Case, *, timeout_s: float) -> Outcome:
+        import json
+
+        out, err = case.path.with_suffix(".stdout"), case.path.with_suffix(".stderr")
+        request = {"argv": ["-q", *cli_command(case)], "cwd": str(case.path.parent),
+                   "stdout": str(out), "stderr": str(err), "timeout": timeout_s}
+        self.child.stdin.write(json.dumps(request) + "\n")
+        self.child.stdin.flush()
+        answer = json.loads(self.child.stdout.readline())
+        code = answer["code"]
+        stdout = out.read_text("utf-8", "replace") if out.exists() else ""
+        stderr = err.read_text("utf-8", "replace") if err.exists() else ""
+        return judge(case, code, stdout=stdout, stderr=stderr)
+
+    def close(self) -> None:
+        self.child.stdin.close()
+        try:
+            self.child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.child.kill()
+            self.child.wait()
+
+
+def zygote_main() -> int:
+    """``fuzz.py --zygote``: import the command line, then run each request (a JSON line on
+    stdin) in a forked child whose fds 1 and 2 go to the request's files; answer with its
+    exit code (negative: the signal that killed it; null: killed after the time limit)."""
+    import json
+    import traceback
+
+    import o3dgrasp.cli
+    import o3dgrasp.exports
+    import o3dgrasp.lab
+    import o3dgrasp.picking
+    import o3dgrasp.pipeline
+    from o3dgrasp._open3d import import_open3d
+
+    import_open3d()
+    print("READY", flush=True)
+    for line in sys.stdin:
+        request = json.loads(line)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the case's own process
+            code = 1
+            try:
+                os.chdir(request["cwd"])
+                null = os.open(os.devnull, os.O_RDONLY)
+                os.dup2(null, 0)
+                for fd, key in ((1, "stdout"), (2, "stderr")):
+                    target = os.open(request[key], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+                    os.dup2(target, fd)
+                sys.argv = ["o3dgrasp", *request["argv"]]
+                try:
+                    code = o3dgrasp.cli.main(request["argv"])
+                except SystemExit as exc:
+                    code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+                    if isinstance(exc.code, str):
+                        print(exc.code, file=sys.stderr)
+                except BaseException:  # noqa: BLE001 - as the interpreter would: a traceback
+                    traceback.print_exc()
+                    code = 1
+            finally:
+                try:
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                finally:
+                    os._exit(code or 0)
+        deadline = time.monotonic() + float(request["timeout"])
+        status = None
+        while status is None:
+            done, raw = os.waitpid(pid, os.WNOHANG)
+            if done:
+                status = raw
+            elif time.monotonic() > deadline:
+                os.kill(pid, 9)
+                os.waitpid(pid, 0)
+                break
+            else:
+                time.sleep(0.005)
+        if status is None:
+            code = None
+        elif os.WIFSIGNALED(status):
+            code = -os.WTERMSIG(status)
+        else:
+            code = os.WEXITSTATUS(status)
+        print(json.dumps({"code": code}), flush=True)
+    return 0
 
 
 # -------------------------------------------------------------- readers in one child
