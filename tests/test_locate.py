@@ -40,7 +40,7 @@ def _surface_error(part, located: np.ndarray, truth: np.ndarray) -> float:
     return float(model.distance_mm(moved @ inv[:3, :3].T + inv[:3, 3]).max())
 
 
-def _scene(placed, *, seed=0, density=1.0):
+def _scene(placed, *, seed=0, density=0.6):
     return bins.scan_bin(placed, points_per_mm2=density, noise_mm=0.1, seed=seed)
 
 
@@ -96,11 +96,18 @@ def test_an_empty_bin_gives_no_instances_and_absent_parts_are_not_found(lone_pla
     assert _locate(scan, ["hex_plate", "narrow_strip"]).instances == ()
 
 
-def test_the_demo_bin_finds_what_shows_and_nothing_else():
-    scan = np.load(SAMPLE_BIN / "scan.npy").astype(np.float64)
+DEMO_NAMES = ["hex_plate", "ribbed_plate", "rect_plate_slots", "narrow_strip", "l_bracket"]
+
+
+@pytest.fixture(scope="module")
+def demo_result():
+    """The sample bin located with its five parts."""
+    return _locate(np.load(SAMPLE_BIN / "scan.npy").astype(np.float64), DEMO_NAMES)
+
+
+def test_the_demo_bin_finds_what_shows_and_nothing_else(demo_result):
     truth = json.loads((SAMPLE_BIN / "POSES.json").read_text())["instances"]
-    names = ["hex_plate", "ribbed_plate", "rect_plate_slots", "narrow_strip", "l_bracket"]
-    result = _locate(scan, names)
+    names, result = DEMO_NAMES, demo_result
     found = {}
     for inst in result.instances:
         name = names[inst.part_index]
@@ -141,10 +148,8 @@ def test_recall_and_precision_on_a_small_bin_of_sheet_metal_parts():
     assert score.median_error_mm <= 0.8
 
 
-def test_a_symmetric_part_reports_its_class(lone_plate):
-    scan = np.load(SAMPLE_BIN / "scan.npy").astype(np.float64)
-    result = _locate(scan, ["narrow_strip"])
-    strip = [i for i in result.instances]
+def test_a_symmetric_part_reports_its_class(demo_result):
+    strip = [i for i in demo_result.instances if DEMO_NAMES[i.part_index] == "narrow_strip"]
     assert len(strip) == 1
     inst = strip[0]
     part = load_part(PARTS / "narrow_strip.stl")
