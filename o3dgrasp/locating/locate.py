@@ -70,6 +70,10 @@ NEAR_PLACEMENT_MM = 6.0
 CLOSE_SCORE = 0.97
 #: The 3-D refinement is kept when it confirms this much more of the part than before.
 SURFACE_GAIN = 1.02
+#: Below this visible fraction a part counts as mostly covered, and its outline fit must
+#: be within this (one standard deviation at the face's rim, mm).
+MOSTLY_COVERED = 0.5
+COVERED_SIGMA_MM = 0.3
 #: A region already explained to this share is not looked at again.
 EXPLAINED_SHARE = 0.5
 #: Samples used to rank poses (every k-th, so that about this many remain).
@@ -117,9 +121,9 @@ def locate_parts(
     labels = np.full(len(scan_mm), -1, np.int64)
     labels[(point_pixel >= 0) & scene.bin_mask[np.maximum(point_pixel, 0)]] = -2
     owner = np.full(scene.valid.size, -1, np.int64)
-    for k, (mi, pose, check, pixels) in enumerate(found):
+    for k, (_, _, _, pixels, _) in enumerate(found):
         owner[pixels] = k
-    for k, (mi, pose, check, pixels) in enumerate(found):
+    for k, (mi, pose, check, pixels, sigma) in enumerate(found):
         counts[mi] = counts.get(mi, 0) + 1
         member, others = _class_member(pose, groups[mi], up)
         mine = (point_pixel >= 0) & (owner[np.maximum(point_pixel, 0)] == k)
@@ -136,6 +140,7 @@ def locate_parts(
                 rmse_mm=rmse,
                 visible_fraction=check.visible_fraction,
                 pixels=pixels,
+                sigma_mm=float(sigma),
             )
         )
     unexplained = _unexplained(scene, explained)
@@ -169,11 +174,11 @@ def _search(scene: ScanScene, models: list[PartModel], *, settings: LocateSettin
                           turns=turns)  # fmt: skip
         if best is None:
             continue
-        mi, pose, check = best
+        mi, pose, check, sigma = best
         pixels = explained_pixels(scene, models[mi], pose, tolerance_mm=settings.tolerance_mm)
         pixels = pixels[~explained[pixels]]
         explained[pixels] = True
-        found.append((mi, pose, check, pixels))
+        found.append((mi, pose, check, pixels, sigma))
         rest = region.pixels[~explained[region.pixels]]
         if len(rest) and len(rest) < len(region.pixels):
             area = plane_area(scene.image, scene.points[rest], region.normal)
@@ -274,9 +279,15 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     model = models[top.model_index]
     continued, fixed = check_outline(scene, model, top.world_from_object,
                                      face=model.faces[top.face_index], step_mm=settings.step_mm)  # fmt: skip
-    _log.debug("outline: continues on the plane at %.2f of its points; fixed by %.0f mm", continued,
-               fixed)  # fmt: skip
+    _log.debug("outline: continues on the plane at %.2f of its points; fixed by %.0f mm; "
+               "sigma %.2f mm", continued, fixed, top.sigma_mm)  # fmt: skip
     if continued > MAX_CONTINUED or (fixed < MIN_FIXED_MM and not model.bent):
+        return None
+    # A part mostly covered is reported only when what shows fixes its pose well: its seen
+    # edges fix the shift both ways (a bent part too) and the outline fit is tight.
+    if check.visible_fraction < MOSTLY_COVERED and (
+        fixed < MIN_FIXED_MM or top.sigma_mm > COVERED_SIGMA_MM
+    ):
         return None
     # Most of what it confirms must be new: not a part already found.
     if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
@@ -293,7 +304,7 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
         only_theirs = len(np.setdiff1d(theirs, on_part))
         if only_theirs >= 0.5 * only_top:
             return None
-    return top.model_index, top.world_from_object, check
+    return top.model_index, top.world_from_object, check, top.sigma_mm
 
 
 def _rival(best, other, *, best_score: float, score: float) -> bool:

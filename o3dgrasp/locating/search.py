@@ -73,6 +73,7 @@ class Hypothesis:
     theta: float
     shift: np.ndarray
     fit_loss: float = math.inf
+    sigma_mm: float = math.inf
 
 
 def region_frame(
@@ -213,9 +214,9 @@ def face_hypotheses(
 
 def refine(frame: RegionFrame, face: Face, h: Hypothesis) -> Hypothesis:
     """*h* aligned on the scan's own points (:func:`_align_points`)."""
-    theta, shift, loss = _align_points(frame, face, theta=h.theta, shift=h.shift)
+    theta, shift, loss, sigma = _align_points(frame, face, theta=h.theta, shift=h.shift)
     pose = _pose(frame, face.frame, theta=theta, shift=shift)
-    return Hypothesis(h.model_index, h.face_index, pose, theta, shift, loss)
+    return Hypothesis(h.model_index, h.face_index, pose, theta, shift, loss, sigma)
 
 
 def _raster_points(points_2d, lo, *, cell: float, shape, close: bool) -> np.ndarray:
@@ -334,13 +335,13 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
     pts = np.concatenate([frame.raw_on_2d, frame.raw_through_2d])
     sign = np.concatenate([np.ones(len(frame.raw_on_2d)), -np.ones(len(frame.raw_through_2d))])
     if len(frame.raw_on_2d) < 20:
-        return theta, shift, math.inf
+        return theta, shift, math.inf, math.inf
 
     def at(q):
         return bilinear(sdf, (q[:, ::-1] - corner) / cell - 0.5, cell)
 
     x = np.array([theta, shift[0], shift[1]], np.float64)
-    mean_loss = math.inf
+    mean_loss, last = math.inf, None
     for stage, width in enumerate((1.2, 0.4)):
         c, s_ = math.cos(x[0]), math.sin(x[0])
         rot = np.array([[c, -s_], [s_, c]])
@@ -378,7 +379,36 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
         if np.all(np.isfinite(result.x)):
             x = result.x
             mean_loss = float(result.fun) / len(p)
-    return float(x[0]), x[1:].copy(), mean_loss
+            last = (p, sg, width)
+    sigma = _pose_sigma(last, x, face, at) if last is not None else math.inf
+    return float(x[0]), x[1:].copy(), mean_loss, sigma
+
+
+def _pose_sigma(last, x: np.ndarray, face: Face, at) -> float:
+    """How far the fitted outline could be off, mm: the turn's and the shift's standard
+    deviations from the inverse of the logistic fit's Fisher information (the points'
+    labels on either side of the outline are what fix it), the turn's at the face's
+    radius; the larger way, combined."""
+    p, sg, width = last
+    c, s_ = math.cos(x[0]), math.sin(x[0])
+    rot = np.array([[c, -s_], [s_, c]])
+    rel = p - x[1:]
+    q = rel @ rot
+    d, gx, gy = at(q)
+    z = sg * d / width
+    sig = 0.5 * (1.0 + np.tanh(0.5 * z))
+    weight = sig * (1.0 - sig) / width**2
+    g = np.stack([gx, gy], axis=1)
+    drot = np.array([[-s_, -c], [c, -s_]])
+    jac = np.concatenate([np.sum(g * (rel @ drot), axis=1, keepdims=True), -(g @ rot.T)], axis=1)
+    info = (jac * weight[:, None]).T @ jac
+    try:
+        cov = np.linalg.inv(info + 1e-9 * np.eye(3))
+    except np.linalg.LinAlgError:
+        return math.inf
+    shift = float(np.sqrt(max(np.linalg.eigvalsh(cov[1:, 1:]).max(), 0.0)))
+    turn = float(np.sqrt(max(cov[0, 0], 0.0))) * face.radius_mm
+    return math.hypot(shift, turn)
 
 
 def _procrustes_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray]:

@@ -88,6 +88,9 @@ class LocatedInstance:
         See docs/formats.md (``locate``'s keys of ``POSES.json``).
     pixels : (P,) int64
         The range image's pixels (flat indices) this instance explains.
+    sigma_mm : float
+        How far the fitted outline could be off (one standard deviation, mm, at the face's
+        rim), from the outline fit on the scan's points; inf for a pose not fitted so.
     """
 
     id: str
@@ -98,6 +101,7 @@ class LocatedInstance:
     rmse_mm: float
     visible_fraction: float
     pixels: np.ndarray
+    sigma_mm: float = float("inf")
 
 
 @dataclass(frozen=True, slots=True)
