@@ -360,20 +360,9 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
             break
 
         def loss(v, p=p, sg=sg, width=width):
-            c, s_ = math.cos(v[0]), math.sin(v[0])
-            rot = np.array([[c, -s_], [s_, c]])
-            rel = p - v[1:]
-            q = rel @ rot
-            d, gx, gy = at(q)
-            z = sg * d / width
-            value = np.logaddexp(0.0, z)
+            z, jac = _outline_terms(v, p, sg=sg, width=width, at=at)
             dz = 0.5 * (1.0 + np.tanh(0.5 * z)) * sg / width  # sigmoid(z) dz/dsd
-            g = np.stack([gx, gy], axis=1) * dz[:, None]
-            # q = R^T (p - t): dq/dt = -R^T, dq/dtheta = dR^T/dtheta (p - t)
-            drot = np.array([[-s_, -c], [c, -s_]])
-            grad_t = -(g @ rot.T).sum(axis=0)
-            grad_theta = float(np.sum(g * (rel @ drot)))
-            return float(value.sum()), np.array([grad_theta, grad_t[0], grad_t[1]])
+            return float(np.logaddexp(0.0, z).sum()), (jac * dz[:, None]).sum(axis=0)
 
         result = minimize(loss, x, jac=True, method="BFGS", options={"maxiter": 12, "gtol": 1e-3})
         if np.all(np.isfinite(result.x)):
@@ -384,23 +373,30 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
     return float(x[0]), x[1:].copy(), mean_loss, sigma
 
 
+def _outline_terms(v: np.ndarray, p: np.ndarray, *, sg: np.ndarray, width: float, at):
+    """The logistic fit's terms at the turn and shift *v* = (theta, tx, ty): each point's
+    ``z`` (its signed distance to the turned outline, by side and width) and the signed
+    distance's derivative by (theta, tx, ty), ``(N, 3)``."""
+    c, s_ = math.cos(v[0]), math.sin(v[0])
+    rot = np.array([[c, -s_], [s_, c]])
+    rel = p - v[1:]
+    d, gx, gy = at(rel @ rot)
+    g = np.stack([gx, gy], axis=1)
+    # q = R^T (p - t): dq/dt = -R^T, dq/dtheta = dR^T/dtheta (p - t)
+    drot = np.array([[-s_, -c], [c, -s_]])
+    jac = np.concatenate([np.sum(g * (rel @ drot), axis=1, keepdims=True), -(g @ rot.T)], axis=1)
+    return sg * d / width, jac
+
+
 def _pose_sigma(last, x: np.ndarray, face: Face, at) -> float:
     """How far the fitted outline could be off, mm: the turn's and the shift's standard
     deviations from the inverse of the logistic fit's Fisher information (the points'
     labels on either side of the outline are what fix it), the turn's at the face's
     radius; the larger way, combined."""
     p, sg, width = last
-    c, s_ = math.cos(x[0]), math.sin(x[0])
-    rot = np.array([[c, -s_], [s_, c]])
-    rel = p - x[1:]
-    q = rel @ rot
-    d, gx, gy = at(q)
-    z = sg * d / width
+    z, jac = _outline_terms(x, p, sg=sg, width=width, at=at)
     sig = 0.5 * (1.0 + np.tanh(0.5 * z))
     weight = sig * (1.0 - sig) / width**2
-    g = np.stack([gx, gy], axis=1)
-    drot = np.array([[-s_, -c], [c, -s_]])
-    jac = np.concatenate([np.sum(g * (rel @ drot), axis=1, keepdims=True), -(g @ rot.T)], axis=1)
     info = (jac * weight[:, None]).T @ jac
     try:
         cov = np.linalg.inv(info + 1e-9 * np.eye(3))
