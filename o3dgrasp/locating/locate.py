@@ -83,7 +83,7 @@ REFINED = 3
 #: A region smaller than this share of a face is not matched to it (too little shows to
 #: fix a pose; such a part is found from a larger region or not at all).
 MIN_FACE_SHOWN = 0.15
-#: ... and at most this many more, the best of each other face of a bent part.
+#: ... and at most this many more, the best of each other face of the bent part ranked first.
 BENT_EXTRA = 3
 #: The accepted pose must confirm at least this share of the region's pixels.
 MIN_REGION_EXPLAINED = 0.7
@@ -235,12 +235,15 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
             continue
         kept.append(h)
     # A bent part's face may be bounded by its own walls (a channel's floor): its outline
-    # leaves the pose loose until the 3-D fit puts the walls on theirs, so the best pose
-    # of each such face goes on, however it ranks (a channel upside down ranks first).
+    # leaves the pose loose until the 3-D fit puts the walls on theirs, so when a bent part
+    # ranks first, the best pose of each of its other faces goes on, however it ranks (a
+    # channel upside down ranks first).
     faces = {(k.model_index, k.face_index) for k in kept}
+    leader = ranked[0][1].model_index
     for _, h, _ in ranked:
         key = (h.model_index, h.face_index)
-        if models[h.model_index].bent and key not in faces and len(kept) < REFINED + BENT_EXTRA:
+        if (h.model_index == leader and models[leader].bent and key not in faces
+                and len(kept) < REFINED + BENT_EXTRA):  # fmt: skip
             faces.add(key)
             kept.append(h)
     if not kept:
