@@ -107,19 +107,19 @@ def read_poses(path: str | os.PathLike[str]) -> PosesDocument:
         _check_locate_keys(item, where)
         grasps_path = part_path = None
         if "grasps" in item:
-            grasps_path = _file(item["grasps"], p, where, "grasps", "a grasps JSON")
+            grasps_path = _file(item["grasps"], p, where, key="grasps", what="a grasps JSON")
         if "part" in item:
-            part_path = _file(item["part"], p, where, "part", "a part file")
+            part_path = _file(item["part"], p, where, key="part", what="a part file")
         entries.append(PoseEntry(ident, grasps_path, matrix, part_path))
     return PosesDocument(str(p), units, tuple(entries), doc)
 
 
-def _file(value, p: Path, where: str, key: str, what: str) -> Path:
+def _file(value, p: Path, where: str, *, key: str, what: str) -> Path:
     if not isinstance(value, str) or not value:
         raise InvalidInputError(f"{where}: `{key}` must be the path of {what}")
     path = Path(value) if os.path.isabs(value) else p.parent / value
     if not path.is_file():
-        raise SourceError(f"{where}: the {'grasps' if key == 'grasps' else 'part'} file {path} does not exist")
+        raise SourceError(f"{where}: the {key} file {path} does not exist")
     return path
 
 

@@ -33,7 +33,7 @@ from ..results.locating import (
     ScanRegion,
 )
 from ..results.picking import BinGeometry
-from .model import PartModel, build_model, least_width
+from .model import PartModel, build_model, hull_extents
 from .scene import (
     MAX_PLANE_RMS_MM,
     MIN_REGION_MM2,
@@ -44,6 +44,7 @@ from .scene import (
     read_scene,
 )
 from .search import COARSE_MM, face_hypotheses, refine, refine_surface, region_frame
+from .symmetry import polished
 from .verify import (
     MAX_CONTINUED,
     MAX_THROUGH,
@@ -190,8 +191,7 @@ def _search(scene: ScanScene, models: list[PartModel], *, settings: LocateSettin
 def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, explained, turns):
     margin = max(f.radius_mm for m in models for f in m.faces) + COARSE_MM
     frame = region_frame(scene, region, region.pixels, step_mm=settings.step_mm, margin_mm=margin)
-    extent = _diameter(frame.points_2d)
-    width = least_width(frame.points_2d)
+    extent, width = hull_extents(frame.points_2d)
     slack = 2 * COARSE_MM + 3 * scene.image.pixel_mm  # pixel centres stray past the edge
     def fits(face, *, inside: bool) -> bool:
         if region.area_mm2 > 1.1 * face.area_mm2 + 4 * COARSE_MM**2:
@@ -343,20 +343,6 @@ def _surface_fit(scene, model: PartModel, h, *, settings: LocateSettings, up):
     return dataclasses.replace(h, world_from_object=pose)
 
 
-def _diameter(points_2d: np.ndarray) -> float:
-    """The largest distance between two of the points (over their convex hull), mm."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    if len(points_2d) < 3:
-        return 0.0
-    try:
-        hull = points_2d[ConvexHull(points_2d).vertices]
-    except QhullError:
-        hull = points_2d
-    d = hull[:, None, :] - hull[None, :, :]
-    return float(np.sqrt((d * d).sum(axis=2).max()))
-
-
 def _same_placement(models, a, b, *, mm: float = SAME_PLACEMENT_MM) -> bool:
     if a.model_index != b.model_index:
         return False
@@ -401,20 +387,10 @@ def _class_member(pose: np.ndarray, motions: np.ndarray, up: np.ndarray):
     trace = np.trace(poses[:, :3, :3], axis1=1, axis2=2)
     angle = np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0))
     order = np.lexsort((np.arange(len(poses)), np.round(angle, 9), -np.round(height, 9)))
-    clean = np.array([_rigid(p) for p in poses[order]])
+    clean = poses[order]
+    clean[:, :3, :3] = polished(clean[:, :3, :3])  # orthonormal; last row stays 0 0 0 1
+    clean[:, 3] = (0.0, 0.0, 0.0, 1.0)
     return clean[0], clean[1:]
-
-
-def _rigid(m: np.ndarray) -> np.ndarray:
-    """*m* with its rotation made orthonormal (SVD) and its last row exactly 0 0 0 1."""
-    u, _, vt = np.linalg.svd(m[:3, :3])
-    r = u @ vt
-    if np.linalg.det(r) < 0:
-        u[:, -1] *= -1
-        r = u @ vt
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = r, m[:3, 3]
-    return out
 
 
 def _rmse(model: PartModel, pose: np.ndarray, points: np.ndarray, *, within_mm: float) -> float:

@@ -23,7 +23,7 @@ import numpy as np
 from .._open3d import import_open3d
 from ..part import Part
 
-__all__ = ["Face", "PartModel", "bilinear", "build_model"]
+__all__ = ["Face", "PartModel", "bilinear", "build_model", "hull_extents"]
 
 #: A face must cover at least this share of the part's largest face.
 MIN_FACE_SHARE = 0.2
@@ -56,7 +56,7 @@ class Face:
         """The face's least width (over every direction in its plane), mm."""
         w = self._masks.get("width")
         if w is None:
-            w = least_width(self.triangles_uv.reshape(-1, 2))
+            w = hull_extents(self.triangles_uv.reshape(-1, 2))[1]
             self._masks["width"] = w
         return w
 
@@ -238,25 +238,27 @@ def _signed_distance(face: Face) -> tuple[np.ndarray, float, float]:
     return sdf, -(size // 2 + 0.5) * cell, cell
 
 
-def least_width(points_2d: np.ndarray) -> float:
-    """The least width of a 2-D point set: over the edges of its convex hull, the largest
-    distance of a hull point from the edge's line, smallest over the edges (rotating
-    calipers).  A set inside another is never wider."""
+def hull_extents(points_2d: np.ndarray) -> tuple[float, float]:
+    """The diameter and the least width of a 2-D point set, from its convex hull: the
+    largest distance between two hull points, and (rotating calipers) over the hull's
+    edges the largest distance of a hull point from the edge's line, smallest over the
+    edges.  A set inside another is neither longer nor wider."""
     from scipy.spatial import ConvexHull, QhullError
 
     if len(points_2d) < 3:
-        return 0.0
+        return 0.0, 0.0
     try:
         hull = points_2d[ConvexHull(points_2d).vertices]
     except QhullError:
-        return 0.0
+        return 0.0, 0.0
+    d = hull[:, None, :] - hull[None, :, :]
+    diameter = float(np.sqrt((d * d).sum(axis=2).max()))
     edge = np.roll(hull, -1, axis=0) - hull
     length = np.linalg.norm(edge, axis=1)
     ok = length > 1e-12
     normal = np.stack([-edge[ok, 1], edge[ok, 0]], axis=1) / length[ok, None]
-    depth = np.abs((hull[None, :, :] - hull[ok][:, None, :]) @ np.zeros(2) + np.einsum(
-        "ekd,ed->ek", hull[None, :, :] - hull[ok][:, None, :], normal))  # fmt: skip
-    return float(depth.max(axis=1).min())
+    depth = np.abs(np.einsum("ekd,ed->ek", hull[None, :, :] - hull[ok][:, None, :], normal))
+    return diameter, float(depth.max(axis=1).min())
 
 
 def face_cell(face: Face, cell_mm: float) -> int:

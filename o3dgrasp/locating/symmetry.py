@@ -403,7 +403,7 @@ _SIGNED_PERMUTATIONS = _signed_permutations()
 # --------------------------------------------------------------------------- the group
 
 
-def _polished(rotations: np.ndarray) -> np.ndarray:
+def polished(rotations: np.ndarray) -> np.ndarray:
     """The nearest rotations (SVD), (K, 3, 3)."""
     u, _, vt = np.linalg.svd(rotations)
     flip = np.linalg.det(u @ vt) < 0
@@ -428,7 +428,7 @@ def _closure(generators: np.ndarray) -> np.ndarray | None:
     members = np.eye(3)[None]
     frontier = members
     while len(frontier):
-        products = _polished((frontier[:, None] @ generators[None]).reshape(-1, 3, 3))
+        products = polished((frontier[:, None] @ generators[None]).reshape(-1, 3, 3))
         products = products[_find(members, products) < 0]
         if len(products) == 0:
             break

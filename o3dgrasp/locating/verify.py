@@ -94,8 +94,7 @@ def check_pose(
     count = max(int(uncovered.sum()), 1)
     area = model.sample_area_mm2 * stride
     up_facing = (n @ up) >= math.cos(math.radians(UP_FACING_DEG))
-    up_seen = np.zeros(len(x), bool)
-    up_seen[np.flatnonzero(facing)[seen]] = True
+    up_seen = _per_sample(facing, seen)
     visible = float(up_seen[up_facing].sum()) / max(int(up_facing.sum()), 1)
     # Samples in the bin's solid are impossible, like cover where the sensor sees through;
     # and so is a sample facing away from the sensor in space it saw empty (the edges of
