@@ -77,10 +77,17 @@ MOSTLY_COVERED = 0.5
 COVERED_SIGMA_MM = 0.3
 #: A region already explained to this share is not looked at again.
 EXPLAINED_SHARE = 0.5
+#: Candidates of a part whose best coarse correlation is below this share of the region's
+#: best are dropped, and any candidate below the second share.
+COARSE_SHARE = 0.6
+CANDIDATE_SHARE = 0.3
 #: Samples used to rank poses (every k-th, so that about this many remain).
 RANKING_SAMPLES = 2500
 #: How many distinct placements of a region are aligned finely and checked in full.
 REFINED = 3
+#: ... among those ranked at least this share of the best (a pose ranked far below the best
+#: one neither wins nor rivals it once both are aligned).
+REFINED_SHARE = 0.6
 #: A region smaller than this share of a face is not matched to it (too little shows to
 #: fix a pose; such a part is found from a larger region or not at all).
 MIN_FACE_SHOWN = 0.15
@@ -212,6 +219,14 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
                                       turns=turns[mi][fi])  # fmt: skip
     if not candidates:
         return None
+    # A part none of whose faces correlates nearly as well as the best one is not this
+    # region (checking it in full would cost the most, to no end).
+    best_coarse = max(h.coarse_mm2 for h in candidates)
+    part_best = {}
+    for h in candidates:
+        part_best[h.model_index] = max(part_best.get(h.model_index, -math.inf), h.coarse_mm2)
+    candidates = [h for h in candidates if part_best[h.model_index] >= COARSE_SHARE * best_coarse
+                  and h.coarse_mm2 >= CANDIDATE_SHARE * best_coarse]  # fmt: skip
     tol = settings.tolerance_mm
 
     def rank(hs, *, stride_samples):
@@ -229,7 +244,7 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     # The best few distinct placements, aligned on the scan's points and checked in full.
     kept = []
     for score, h, _ in ranked:
-        if score <= 0 or len(kept) >= REFINED:
+        if score <= REFINED_SHARE * ranked[0][0] or len(kept) >= REFINED:
             break
         if any(_same_placement(models, h, k) for k in kept):
             continue

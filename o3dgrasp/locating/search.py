@@ -74,6 +74,9 @@ class Hypothesis:
     shift: np.ndarray
     fit_loss: float = math.inf
     sigma_mm: float = math.inf
+    coarse_mm2: float = 0.0
+    """The coarse correlation's value: the area the face overlaps with what is seen, less
+    its cover where the scan sees through."""
 
 
 def region_frame(
@@ -204,11 +207,12 @@ def face_hypotheses(
     score_grid = grid - THROUGH_WEIGHT * through * (grid == 0)
     peaks = _coarse_peaks(score_grid, face, cell=cell, size=size, turns=turns)
     out = []
-    for angle, si, sj in peaks:
+    for angle, si, sj, value in peaks:
         t = lo + (np.array([sj, si]) + size // 2 + 0.5) * cell
         theta, shift = _align_edges(frame.edges_2d, face, angle=angle, shift=t)
         pose = _pose(frame, face.frame, theta=theta, shift=shift)
-        out.append(Hypothesis(model_index, face_index, pose, theta, shift))
+        out.append(Hypothesis(model_index, face_index, pose, theta, shift,
+                              coarse_mm2=value * cell * cell))  # fmt: skip
     return out
 
 
@@ -237,7 +241,7 @@ _FFT_SIZES = tuple(sorted({scipy.fft.next_fast_len(round(48 * 1.25**k), real=Tru
 
 
 def _coarse_peaks(score_grid: np.ndarray, face: Face, *, cell: float, size: int, turns: int):
-    """(angle rad, shift row, shift col) of the best distinct correlation peaks."""
+    """(angle rad, shift row, shift col, value) of the best distinct correlation peaks."""
     gh, gw = score_grid.shape
     # One square FFT size from a short list, so that a face's spectra serve many regions.
     lh = lw = next(n for n in _FFT_SIZES if n >= max(gh, gw) + size - 1)
@@ -265,18 +269,30 @@ def _coarse_peaks(score_grid: np.ndarray, face: Face, *, cell: float, size: int,
         ):
             continue
         taken.append((int(k), si, sj))
-        picked.append((float(angles[k]), si, sj))
+        picked.append((float(angles[k]), si, sj, float(values[k])))
     return picked
 
 
 def _face_spectra(face: Face, *, cell: float, size: int, shape: tuple[int, int], turns: int) -> np.ndarray:
     """Conjugate spectra of the face's material turned every step over a 1/*turns* of a
-    turn (the part turned by that about the face's normal is itself; cached on the face):
-    one mask rasterised 4 x finer, turned (bilinear) and averaged down to each cell."""
-    import cv2
-
+    turn (the part turned by that about the face's normal is itself; cached on the face
+    per FFT size)."""
     lh, lw = shape
     key = ("spectra", round(cell, 9), size, lh, lw, turns)
+    cached = face._masks.get(key)
+    if cached is None:
+        masks = _turned_masks(face, cell=cell, size=size, turns=turns)
+        cached = face._masks[key] = np.conj(scipy.fft.rfft2(masks, s=(lh, lw), workers=-1))
+    return cached
+
+
+def _turned_masks(face: Face, *, cell: float, size: int, turns: int) -> np.ndarray:
+    """The face's material turned every step, ``(steps, size, size)``: one mask rasterised
+    4 x finer, turned (bilinear) and averaged down to each cell (cached on the face, the
+    same for every FFT size)."""
+    import cv2
+
+    key = ("turned", round(cell, 9), size, turns)
     cached = face._masks.get(key)
     if cached is not None:
         return cached
@@ -291,9 +307,8 @@ def _face_spectra(face: Face, *, cell: float, size: int, shape: tuple[int, int],
         turn = cv2.getRotationMatrix2D(centre, -k * ANGLE_STEP_DEG, 1.0)
         turned = cv2.warpAffine(fine, turn, fine.shape[::-1], flags=cv2.INTER_LINEAR)
         masks[k] = cv2.resize(turned, (size, size), interpolation=cv2.INTER_AREA)
-    spectra = np.conj(scipy.fft.rfft2(masks, s=(lh, lw), workers=-1))
-    face._masks[key] = spectra
-    return spectra
+    face._masks[key] = masks
+    return masks
 
 
 def _align_edges(edges_2d: np.ndarray, face: Face, *, angle: float, shift: np.ndarray):
