@@ -126,26 +126,76 @@ def test_the_demo_bin_finds_what_shows_and_nothing_else(demo_result):
     assert float(np.median(list(found.values()))) <= 0.5
 
 
-def test_recall_and_precision_on_a_small_bin_of_sheet_metal_parts():
-    from o3dgrasp.testing import sheet_bins
-    from o3dgrasp.testing.locating_score import match_instances
+#: A pad that seals only when wholly covered: what the holding judge asks of a pad.
+SEALED_PAD = """name = "sealed_pad"
+kind = "vacuum"
+compliance = 2.0
+seal = "foam"
+max_open_fraction = 0.0
+[[pads]]
+shape = "circle"
+diameter = 20.0
+"""
 
-    # Two U-channels (one on a tilted Z-bracket), an upside-down ribbed plate, seen by a
-    # pinhole sensor 1 m above the floor.
+
+@pytest.fixture(scope="module")
+def small_bin(tmp_path_factory):
+    """Two U-channels (one on a tilted Z-bracket) and an upside-down ribbed plate, seen by a
+    pinhole sensor 1 m above the floor; each part's grasps JSON (2 mm pixels, the sealed
+    pad); the located instances and ``pick``'s verdicts on them."""
+    from o3dgrasp.locating.inputs import load_parts
+    from o3dgrasp.picking import check_picks
+    from o3dgrasp.picking.inputs import located_scene
+    from o3dgrasp.results.picking import PickSettings
+    from o3dgrasp.testing import sheet_bins
+
+    folder = tmp_path_factory.mktemp("small_bin")
     placed = sheet_bins.sheet_layout(4, seed=5)
     scan = sheet_bins.pinhole_scan(placed, seed=5, spacing_mm=1.5)
     visible = sheet_bins.visible_fractions(placed)
     names = sorted({p.name for p in placed})
-    meshes = {n: sheet_bins.part_mesh(n) for n in names}
-    parts = [LocatePart(n, make_part(*meshes[n]), f"{n}.stl") for n in names]
-    result = locate_parts(scan, parts, settings=LocateSettings(sensor_mm=(225.0, 165.0, 1000.0)),
-                          bin_geometry=box_bin((0, 0, 0), (450, 330, 150)))  # fmt: skip
-    reported = [(f"{names[i.part_index]}.stl", i.world_from_object) for i in result.instances]
+    meshes = {f"{n}.stl": sheet_bins.part_mesh(n) for n in names}
+    gripper = folder / "sealed_pad.toml"
+    gripper.write_text(SEALED_PAD)
+    jsons = []
+    for name, (v, t) in meshes.items():
+        write_mesh(folder / name, np.array(v), np.array(t))
+        jsons.append(str(folder / f"{Path(name).stem}.json"))
+        assert main(["-q", "grasp", str(folder / name), "-g", str(gripper), "--pixel-size", "2",
+                     "--out", jsons[-1]]) == 0  # fmt: skip
+    parts, _, grasps = load_parts(jsons, "mm")
+    sensor = (225.0, 165.0, 1000.0)
+    box = box_bin((0, 0, 0), (450, 330, 150))
+    result = locate_parts(scan, list(parts), settings=LocateSettings(sensor_mm=sensor),
+                          bin_geometry=box)  # fmt: skip
+    scene = located_scene(scan, result, grasps, scan_path="scan", bin=box, poses_path="<located>")
+    picks = check_picks(scene, PickSettings(sensor_mm=sensor))
+    reported = [(Path(parts[i.part_index].path).name, i.world_from_object) for i in result.instances]
     truth = [(f"{p.name}.stl", p.world_from_object, v) for p, v in zip(placed, visible, strict=True)]
-    score = match_instances(reported, truth, {f"{n}.stl": m for n, m in meshes.items()})
+    return result, picks, reported, truth, meshes, parts
+
+
+def test_recall_and_precision_on_a_small_bin_of_sheet_metal_parts(small_bin):
+    from o3dgrasp.testing.locating_score import match_instances
+
+    _, _, reported, truth, meshes, _ = small_bin
+    score = match_instances(reported, truth, meshes)
     assert score.counted == 3  # the Z-bracket under a channel shows 36 %
     assert score.recall == 1.0 and score.precision == 1.0, score.table()
     assert score.median_error_mm <= 0.8
+
+
+def test_pick_grasps_free_grasps_hold_the_parts_where_they_really_lie(small_bin):
+    from o3dgrasp.locating.model import build_model
+    from o3dgrasp.testing.locating_score import match_instances
+    from o3dgrasp.testing.picking_score import free_grasps_hold
+
+    _, picks, reported, truth, meshes, parts = small_bin
+    flat = {Path(p.path).name: not build_model(p.name, p.part).bent for p in parts}
+    assert sorted(flat.values()) == [False, False, True]  # the channel, the bracket; the plate
+    h = free_grasps_hold(picks, match_instances(reported, truth, meshes), truth, meshes, flat=flat)
+    assert h.free >= 20
+    assert h.holds >= 0.99 * h.free, h
 
 
 def test_a_symmetric_part_reports_its_class(demo_result):

@@ -139,6 +139,10 @@ def locate_worker(seed: int, instances: int, runs: int) -> dict:
             first = result  # scored; the others only timed
     peak = _peak_rss_mb()
     reported = [(Path(parts[i.part_index].path).name, i.world_from_object) for i in first.instances]
+    from bench_holds import hold_scores
+
+    holds = hold_scores(folder, scan, first, truth, meshes, sensor_mm=header["sensor_mm"],
+                        box=LOCATE_BOX)  # fmt: skip
     return {
         "seed": seed,
         "points": len(scan),
@@ -146,6 +150,7 @@ def locate_worker(seed: int, instances: int, runs: int) -> dict:
         "locate_s": statistics.median(walls),
         "stages_s": {k: statistics.median(v) for k, v in stages.items()},
         "peak_rss_mb": peak,
+        "holds": holds,
         **_score(reported, truth, meshes),
     }
 
@@ -311,6 +316,42 @@ def _locate_table(rows: dict, cli: dict) -> list[str]:
     return lines
 
 
+def _holds_table(rows: list[dict]) -> list[str]:
+    """``pick --grasps``: the free grasps on the located poses that hold at the true ones
+    (tools/bench_holds.py), and the control on the true poses."""
+    intro = (
+        "`pick --grasps` on the same bins (tools/bench_holds.py: each part's grasps at 1 mm for "
+        "a 20 mm pad that seals only wholly covered and four 15 mm rim-sealed cups switched on "
+        "only wholly on material; `check_picks` on the located instances, every free grasp "
+        "judged at the true poses by o3dgrasp.testing.picking_score: each switched-on pad's "
+        "centre and a ring at 0.9 of it meet that part within 1 mm of the TCP plane; on flat "
+        "parts also the approach within 5° of the face's normal, the TCP within 1 mm of it and "
+        "the pad, less 0.5 mm at its rim, wholly on material). The control: the same on the "
+        "true poses."
+    )
+    header = ("| seed | free grasps (located) | hold | missed the part | off the normal | "
+              "off material | free grasps (true poses) | hold |")  # fmt: skip
+    lines = [intro, "", header, "|---|---|---|---|---|---|---|---|"]
+    total = {"located": [0] * 5, "true": [0] * 5}
+    keys = ("free", "holds", "missed_part", "off_normal", "off_material")
+    for r in rows:
+        h, t = r["holds"]["located"], r["holds"]["true"]
+        for key, sums in total.items():
+            total[key] = [a + r["holds"][key][k] for a, k in zip(sums, keys, strict=True)]
+        lines.append(
+            f"| {r['seed']} | {h['free']} | {_share(h['holds'], h['free'])} | {h['missed_part']} | "
+            f"{h['off_normal']} | {h['off_material']} | {t['free']} | {_share(t['holds'], t['free'])} |"
+        )
+    a, b = total["located"], total["true"]
+    lines.append(f"| **all** | {a[0]} | **{_share(a[1], a[0])}** | {a[2]} | {a[3]} | {a[4]} | {b[0]} | "
+                 f"{_share(b[1], b[0])} |")  # fmt: skip
+    return lines
+
+
+def _share(part: int, whole: int) -> str:
+    return f"{part / whole:.3f} ({part})" if whole else "–"
+
+
 def _side_by_side(rows: dict, recipe: dict) -> list[str]:
     lines = [
         (
@@ -424,6 +465,8 @@ def locate_section(
                 f"{statistics.mean(times):.2f} s per bin on average, {max(times):.2f} s at most."
             ),
         ]
+    if good:
+        lines += ["", *_holds_table(good)]
     if recipe:
         lines += [
             "",
