@@ -93,6 +93,8 @@ REFINED_SHARE = 0.6
 MIN_FACE_SHOWN = 0.15
 #: ... and at most this many more, the best of each other face of the bent part ranked first.
 BENT_EXTRA = 3
+#: A region's extents are measured after opening it with a square of this many pixels.
+OPENING_PX = 5
 #: The accepted pose must confirm at least this share of the region's pixels.
 MIN_REGION_EXPLAINED = 0.7
 
@@ -198,12 +200,12 @@ def _search(scene: ScanScene, models: list[PartModel], *, settings: LocateSettin
 def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, explained, turns):
     margin = max(f.radius_mm for m in models for f in m.faces) + COARSE_MM
     frame = region_frame(scene, region, region.pixels, step_mm=settings.step_mm, margin_mm=margin)
-    extent, width = hull_extents(frame.points_2d)
+    extent, width = _extents(scene, region, frame.points_2d)
     slack = 2 * COARSE_MM + 3 * scene.image.pixel_mm  # pixel centres stray past the edge
-    def fits(face, *, inside: bool) -> bool:
+    def fits(face, *, inside: bool, least_shown: float = MIN_FACE_SHOWN) -> bool:
         if region.area_mm2 > 1.1 * face.area_mm2 + 4 * COARSE_MM**2:
             return False
-        if region.area_mm2 < MIN_FACE_SHOWN * face.area_mm2:
+        if region.area_mm2 < least_shown * face.area_mm2:
             return False
         # A region inside the face is no longer and no wider than it.
         return not inside or (extent <= 2.0 * face.radius_mm + slack and width <= face.width_mm + slack)
@@ -213,11 +215,18 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     if not pairs:  # a region holding a part and a coplanar neighbour is wider than either
         pairs = [(mi, fi) for mi, m in enumerate(models) for fi, f in enumerate(m.faces)
                  if fits(f, inside=False)]  # fmt: skip
-    candidates = []
-    for mi, fi in pairs:
-        candidates += face_hypotheses(frame, models[mi].faces[fi], model_index=mi, face_index=fi,
-                                      turns=turns[mi][fi])  # fmt: skip
+    # Faces the region fits inside but shows too little of to fix their pose.
+    hidden = [(mi, fi) for mi, m in enumerate(models) for fi, f in enumerate(m.faces)
+              if fits(f, inside=True, least_shown=0.0) and not fits(f, inside=True)]  # fmt: skip
+
+    def hypotheses(which):
+        return [h for mi, fi in which for h in face_hypotheses(
+            frame, models[mi].faces[fi], model_index=mi, face_index=fi, turns=turns[mi][fi])]  # fmt: skip
+
+    candidates = hypotheses(pairs)
     if not candidates:
+        _log.debug("region %.0f mm² at %s: no face fits (extent %.0f mm, width %.0f mm)",
+                   region.area_mm2, np.round(region.centre_mm, 1).tolist(), extent, width)  # fmt: skip
         return None
     # A part none of whose faces correlates nearly as well as the best one is not this
     # region (checking it in full would cost the most, to no end).
@@ -243,8 +252,11 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     ranked = rank(candidates, stride_samples=RANKING_SAMPLES)
     # The best few distinct placements, aligned on the scan's points and checked in full.
     kept = []
+    # (When every pose ranks below 0, the best few still go on: a coarse pose a few cells
+    # along a strip whose ends are covered hides what is seen past it until aligned.)
+    floor = REFINED_SHARE * ranked[0][0] if ranked[0][0] > 0 else -math.inf
     for score, h, _ in ranked:
-        if score <= REFINED_SHARE * ranked[0][0] or len(kept) >= REFINED:
+        if score <= floor or len(kept) >= REFINED:
             break
         if any(_same_placement(models, h, k) for k in kept):
             continue
@@ -262,6 +274,9 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
             faces.add(key)
             kept.append(h)
     if not kept:
+        _log.debug("region %.0f mm² at %s: %d candidates, none scores above 0 (best %.0f)",
+                   region.area_mm2, np.round(region.centre_mm, 1).tolist(), len(ranked),
+                   ranked[0][0])  # fmt: skip
         return None
     refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
     refined = [_surface_fit(scene, models[h.model_index], h, settings=settings, up=up) for h in refined]
@@ -310,6 +325,13 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     # Most of what it confirms must be new: not a part already found.
     if len(check.seen_pixels) and explained[check.seen_pixels].mean() > EXPLAINED_SHARE:
         return None
+    if check.visible_fraction < MOSTLY_COVERED and hidden:
+        # A mostly covered part's patch may as well be a larger part showing too little of
+        # itself to be posed: that part's best poses rival the one found.
+        extra = [h for _, h, _ in rank(hypotheses(hidden), stride_samples=RANKING_SAMPLES)[:REFINED]]
+        extra = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in extra]
+        final = final + rank([h for h in extra if np.isfinite(h.world_from_object).all()],
+                             stride_samples=0)  # fmt: skip
     for score, h, c in final[1:]:
         if not _rival(check, c, best_score=top_score, score=score) or _same_placement(
             models, top, h, mm=NEAR_PLACEMENT_MM
@@ -323,6 +345,21 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
         if only_theirs >= 0.5 * only_top:
             return None
     return top.model_index, top.world_from_object, check, top.sigma_mm
+
+
+def _extents(scene: ScanScene, region: Region, points_2d: np.ndarray) -> tuple[float, float]:
+    """The region's diameter and least width (:func:`hull_extents`) without its threads: a
+    line of pixels or two along a wall or a neighbour's edge would widen its hull, so the
+    region is first opened with a square of :data:`OPENING_PX` pixels."""
+    import cv2
+
+    h, w = scene.shape
+    mask = np.zeros(h * w, np.uint8)
+    mask[region.pixels] = 1
+    kernel = np.ones((OPENING_PX, OPENING_PX), np.uint8)
+    opened = cv2.morphologyEx(mask.reshape(h, w), cv2.MORPH_OPEN, kernel).ravel()
+    keep = opened[region.pixels] > 0
+    return hull_extents(points_2d[keep] if keep.sum() >= 3 else points_2d)
 
 
 def _rival(best, other, *, best_score: float, score: float) -> bool:

@@ -49,6 +49,8 @@ class Face:
     radius_mm: float
     outline_uv: np.ndarray
     triangles_uv: np.ndarray
+    segments_uv: np.ndarray
+    """The outline's edges, ``(K, 2, 2)``: start and end in face coordinates."""
     _masks: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -159,10 +161,11 @@ def _faces(v, t, normal, area) -> tuple[Face, ...]:
                                         t[members][:, [2, 0]]]), axis=1)  # fmt: skip
         unique, counts = np.unique(edges, axis=0, return_counts=True)
         border = unique[counts == 1]
-        outline = _sample_segments((v[border[:, 0]] - origin) @ axes,
-                                   (v[border[:, 1]] - origin) @ axes)  # fmt: skip
+        segments = np.stack([(v[border[:, 0]] - origin) @ axes, (v[border[:, 1]] - origin) @ axes],
+                            axis=1)  # fmt: skip
+        outline = _sample_segments(segments[:, 0], segments[:, 1])
         radius = float(np.linalg.norm(tri_uv.reshape(-1, 2), axis=1).max())
-        out.append(Face(origin, u, vv, n, float(w.sum()), radius, outline, tri_uv))
+        out.append(Face(origin, u, vv, n, float(w.sum()), radius, outline, tri_uv, segments))
     return tuple(out)
 
 
@@ -173,10 +176,10 @@ def _in_plane_axis(n: np.ndarray) -> np.ndarray:
     return u / np.linalg.norm(u)
 
 
-def _sample_segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Points every :data:`OUTLINE_STEP_MM` along the segments ``a[i] -> b[i]`` (2-D)."""
+def _sample_segments(a: np.ndarray, b: np.ndarray, step_mm: float = OUTLINE_STEP_MM) -> np.ndarray:
+    """Points every *step_mm* along the segments ``a[i] -> b[i]`` (2-D)."""
     length = np.linalg.norm(b - a, axis=1)
-    count = np.maximum(np.ceil(length / OUTLINE_STEP_MM).astype(np.int64), 1)
+    count = np.maximum(np.ceil(length / step_mm).astype(np.int64), 1)
     which = np.repeat(np.arange(len(a)), count)
     first = np.cumsum(count) - count
     k = np.arange(int(count.sum())) - np.repeat(first, count)
@@ -221,6 +224,9 @@ def _raster(tri_uv: np.ndarray, cell_mm: float, size: int) -> np.ndarray:
 #: The fine signed-distance field of a face: cell and margin, mm.
 SDF_CELL_MM = 0.5
 SDF_MARGIN_MM = 12.0
+#: ... within this of the outline, exact distances to the outline sampled this finely, mm.
+SDF_EXACT_BAND_MM = 3.0
+SDF_EXACT_STEP_MM = 0.05
 
 
 def _signed_distance(face: Face) -> tuple[np.ndarray, float, float]:
@@ -235,7 +241,19 @@ def _signed_distance(face: Face) -> tuple[np.ndarray, float, float]:
     # A cell's distance is to the nearest cell centre of the other kind: half a cell more
     # than to the boundary between them.
     sdf = np.where(sdf > 0, sdf - 0.5 * cell, sdf + 0.5 * cell)
-    return sdf, -(size // 2 + 0.5) * cell, cell
+    corner = -(size // 2 + 0.5) * cell
+    # That boundary runs along cell edges, up to half a cell off the outline.  Near it, the
+    # distance is measured to the outline itself (samples every SDF_EXACT_STEP_MM: within
+    # half of that), the sign kept (wrong only within an eighth of a cell of the outline).
+    from scipy.spatial import cKDTree
+
+    rows, cols = np.nonzero(np.abs(sdf) < SDF_EXACT_BAND_MM)
+    if len(rows) and len(face.segments_uv):
+        dense = _sample_segments(face.segments_uv[:, 0], face.segments_uv[:, 1], SDF_EXACT_STEP_MM)
+        centres = corner + (np.stack([cols, rows], axis=1) + 0.5) * cell  # (u, v)
+        exact, _ = cKDTree(dense).query(centres)
+        sdf[rows, cols] = np.where(sdf[rows, cols] < 0, -exact, exact)
+    return sdf, corner, cell
 
 
 def hull_extents(points_2d: np.ndarray) -> tuple[float, float]:

@@ -56,6 +56,8 @@ class RegionFrame:
     raw_on_2d: np.ndarray
     raw_through_2d: np.ndarray
     raw_plane_2d: np.ndarray
+    raw_through_mm: np.ndarray
+    """The scan points of ``raw_through_2d`` themselves (world, mm)."""
 
     def world_from_plane(self) -> np.ndarray:
         m = np.eye(4)
@@ -121,11 +123,13 @@ def region_frame(
     raw_plane = (raw[plane & ~on] - centre) @ axes  # on the plane, outside the region
     lo = points_2d.min(axis=0) - margin_mm
     hi = points_2d.max(axis=0) + margin_mm
-    cross = _ray_plane(scene, raw[raw_h < -step_mm], centre=centre, normal=normal)
-    raw_through = (cross[np.isfinite(cross[:, 0])] - centre) @ axes
-    raw_through = raw_through[np.all((raw_through >= lo) & (raw_through <= hi), axis=1)]
+    beyond = raw[raw_h < -step_mm]
+    cross = _ray_plane(scene, beyond, centre=centre, normal=normal)
+    ok = np.isfinite(cross[:, 0])
+    raw_through = (cross[ok] - centre) @ axes
+    near_2d = np.all((raw_through >= lo) & (raw_through <= hi), axis=1)
     return RegionFrame(centre, b1, b2, normal, points_2d, edges_2d, through_2d, raw_on,
-                       raw_through, raw_plane)  # fmt: skip
+                       raw_through[near_2d], raw_plane, beyond[ok][near_2d])  # fmt: skip
 
 
 def _window(scene: ScanScene, pixels: np.ndarray, margin_mm: float) -> np.ndarray:
@@ -337,6 +341,9 @@ def _align_edges(edges_2d: np.ndarray, face: Face, *, angle: float, shift: np.nd
 
 #: The fine alignment uses at most about this many points near the outline.
 _MAX_FIT_POINTS = 1500
+#: Points on the region's plane outside the region count as the part's own within this of
+#: the outline found at the first width, mm.
+PLANE_REACH_MM = 1.0
 
 
 def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.ndarray):
@@ -347,8 +354,9 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
     from scipy.optimize import minimize
 
     sdf, corner, cell = face.sdf()
-    pts = np.concatenate([frame.raw_on_2d, frame.raw_through_2d])
-    sign = np.concatenate([np.ones(len(frame.raw_on_2d)), -np.ones(len(frame.raw_through_2d))])
+    through_2d = frame.raw_through_2d
+    pts = np.concatenate([frame.raw_on_2d, through_2d])
+    sign = np.concatenate([np.ones(len(frame.raw_on_2d)), -np.ones(len(through_2d))])
     if len(frame.raw_on_2d) < 20:
         return theta, shift, math.inf, math.inf
 
@@ -361,10 +369,14 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
         c, s_ = math.cos(x[0]), math.sin(x[0])
         rot = np.array([[c, -s_], [s_, c]])
         if stage == 1 and len(frame.raw_plane_2d):
-            # The part's own surface seen beyond the region (on the other side of a part
-            # lying across it) joins: the points on the plane inside the posed outline.
+            # The part's own surface seen beyond the region joins: the points on the plane
+            # inside the posed outline or within PLANE_REACH_MM of it.  That is the part on
+            # the other side of a part lying across it, and its rim: the pixels at an edge
+            # mix the part and what lies beyond, so the region stops short of the edge
+            # while the points seen past it reach the edge; without its rim the outline
+            # would be drawn inwards into that gap.
             d_plane, _, _ = at((frame.raw_plane_2d - x[1:]) @ rot)
-            mine = frame.raw_plane_2d[d_plane < -1.0]
+            mine = frame.raw_plane_2d[d_plane < PLANE_REACH_MM]
             pts = np.concatenate([pts, mine])
             sign = np.concatenate([sign, np.ones(len(mine))])
         d0, _, _ = at((pts - x[1:]) @ rot)
@@ -456,7 +468,9 @@ def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: 
     outline leaves loose (a channel's floor is bounded by its own flanges, covering its
     edges).  Each step pairs every sample with the nearest seen pixel within a radius that
     shrinks from 8 to 1 mm and solves the linearised least squares with a small damping
-    (a flat part leaves its in-plane motion to the damping: it does not slide).
+    (a flat part leaves its in-plane motion to the damping: it does not slide).  Motions
+    the surface does not fix (a channel along its axis, whose ends are seen edge-on) are
+    left as the outline fit put them (:func:`_constrained_step`).
     """
     from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
@@ -481,9 +495,7 @@ def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: 
         pc = p - centre
         a = np.concatenate([np.cross(pc, n), n], axis=1)
         r = np.einsum("ij,ij->i", qq - p, n)
-        ata = a.T @ a
-        damping = 1e-4 * np.trace(ata) / 6.0 + 1e-9
-        step = np.linalg.solve(ata + damping * np.eye(6), a.T @ r)
+        step = _constrained_step(a, r, radius_mm=float(np.linalg.norm(pc, axis=1).max()) + 1e-9)
         if not np.isfinite(step).all():
             break
         turn = Rotation.from_rotvec(step[:3]).as_matrix()
@@ -494,3 +506,22 @@ def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: 
         if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-4:
             break
     return pose
+
+
+#: A motion the point-to-plane pairs fix less than this share of the best-fixed one (with
+#: turns measured at the samples' radius) is not moved along.
+_WEAK_MOTION = 0.02
+
+
+def _constrained_step(a: np.ndarray, r: np.ndarray, *, radius_mm: float) -> np.ndarray:
+    """The damped least-squares step of ``a x = r`` (x: a small turn, then a shift), only
+    along the motions the pairs fix: in units where a turn moves the farthest sample as
+    far as a shift, the eigenvectors of the normal matrix with at least
+    :data:`_WEAK_MOTION` of the largest eigenvalue (a degeneracy-aware Gauss-Newton step)."""
+    scale = np.array([radius_mm] * 3 + [1.0] * 3)
+    b = a / scale  # columns: turn x radius, shift
+    ata = b.T @ b
+    values, vectors = np.linalg.eigh(ata)
+    keep = values >= _WEAK_MOTION * values[-1]
+    projected = vectors[:, keep] @ ((vectors[:, keep].T @ (b.T @ r)) / values[keep])
+    return projected / scale
