@@ -351,3 +351,51 @@ def test_pick_takes_poses_or_grasps_and_poses_keep_their_checks(tmp_path, capsys
     ):
         path.write_text(json.dumps({"units": "mm", "instances": [dict(item, **bad)]}))
         _refused(capsys, ["pick", "--scene", scan, "--poses", str(path)], "POSES.json", words)
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.13, 0.25, 0.37])
+def test_a_faces_signed_distance_is_exact_near_its_outline(offset):
+    """A 100.3 x 60.3 mm plate whose edges fall anywhere on the 0.5 mm grid: within 1 mm
+    of an edge (away from the corners, where the field is not smooth) it is the distance
+    to the rectangle to 0.08 mm (a boundary snapped to cell edges is up to a quarter mm
+    off)."""
+    from o3dgrasp.locating.model import bilinear, build_model
+
+    v, t = meshes.box((100.3, 60.3, 2.0), center=(offset, -offset, 1.0))
+    face = next(f for f in build_model("plate", make_part(v, t)).faces if f.normal[2] > 0.5)
+    sdf, corner, cell = face.sdf()
+    rng = np.random.default_rng(0)
+    # Points within 2 mm of the outline, in object x, y; then in the face's (u, v).
+    x = rng.uniform(-52.0, 52.0, 4000) + offset
+    y = rng.uniform(-32.0, 32.0, 4000) - offset
+    dx, dy = np.abs(x - offset) - 50.15, np.abs(y + offset) - 30.15
+    outside = np.hypot(np.maximum(dx, 0.0), np.maximum(dy, 0.0))
+    exact = np.where((dx > 0) | (dy > 0), outside, np.maximum(dx, dy))
+    near = (np.abs(exact) < 1.0) & ((dx < -2.5) | (dy < -2.5))
+    local = np.stack([x, y, np.full_like(x, 2.0)], axis=1)[near] - face.origin_mm
+    uv = np.stack([local @ face.u, local @ face.v], axis=1)
+    value, _, _ = bilinear(sdf, (uv[:, ::-1] - corner) / cell - 0.5, cell)
+    assert near.sum() > 200
+    assert np.abs(value - exact[near]).max() <= 0.08
+
+
+def test_three_sheets_stacked_are_three_regions():
+    """200 x 150, 120 x 90 and 60 x 40 mm sheets, 2 mm thick, stacked off-centre: where
+    the normals straddle the 2 mm steps the middle and top sheets join into one smooth
+    patch; split off the bottom one, that piece holds two planes and is split again."""
+    from o3dgrasp.locating.scene import read_scene
+    from o3dgrasp.testing import sheet_bins
+
+    placed = []
+    for k, (sx, sy) in enumerate(((200.0, 150.0), (120.0, 90.0), (60.0, 40.0))):
+        v, t = meshes.box((sx, sy, 2.0), center=(225.0 + 10 * k, 165.0 + 5 * k, 1.0 + 2.0 * k))
+        placed.append(sheet_bins.PlacedPart(f"p{k}", "plate", np.asarray(v), np.asarray(t), np.eye(4)))
+    scan = sheet_bins.pinhole_scan(placed, seed=0)
+    scene = read_scene(scan, LocateSettings(sensor_mm=(225.0, 165.0, 1000.0)),
+                       box_bin((0, 0, 0), (450, 330, 150)))  # fmt: skip
+    big = [r for r in scene.regions if r.area_mm2 > 1000.0]
+    assert sorted(round(float(r.centre_mm[2])) for r in big) == [2, 4, 6]
+    # Each is its sheet's top less what lies on it: 30,000 - 10,800; 10,800 - 2,400; 2,400.
+    areas = sorted(r.area_mm2 for r in big)
+    assert areas == pytest.approx([2400.0, 8400.0, 19200.0], rel=0.05)
+    assert all(r.rms_mm < 0.3 for r in big)

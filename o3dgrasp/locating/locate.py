@@ -343,6 +343,9 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
         only_top = len(np.setdiff1d(on_part, theirs))
         only_theirs = len(np.setdiff1d(theirs, on_part))
         if only_theirs >= 0.5 * only_top:
+            _log.debug("ambiguous: %s face %d scores %.0f (%.0f), explains %d pixels the best "
+                       "does not, the best %d it does not", models[h.model_index].name,
+                       h.face_index, score, top_score, only_theirs, only_top)  # fmt: skip
             return None
     return top.model_index, top.world_from_object, check, top.sigma_mm
 

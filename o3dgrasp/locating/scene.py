@@ -358,8 +358,15 @@ def fit_plane_raw(points, point_pixel, pixels, *, centre, normal, step_mm: float
     return refit_plane(points[sel], centre, normal, step_mm=step_mm)
 
 
-def _pieces(pixels, shape, world, *, image, points, point_pixel, step_mm: float) -> list[Region]:
-    """The 8-connected pieces of *pixels*, each a region with its own plane."""
+#: How many times a piece split off a region is split again (three sheets stacked, ...).
+MAX_SPLITS = 4
+
+
+def _pieces(pixels, shape, world, *, image, points, point_pixel, step_mm: float,
+            depth: int = 1) -> list[Region]:  # fmt: skip
+    """The 8-connected pieces of *pixels*, each a region with its own plane; a piece that
+    holds pixels off its plane by more than half a step (a second sheet stacked on a
+    first, both split off together) is split the same way again."""
     from scipy import ndimage
 
     h, w = shape
@@ -374,6 +381,14 @@ def _pieces(pixels, shape, world, *, image, points, point_pixel, step_mm: float)
             continue
         centre, normal, _ = fit_plane(world[pix])
         centre, normal, rms = fit_plane_raw(points, point_pixel, pix, centre=centre, normal=normal, step_mm=step_mm)
+        off = np.abs((world[pix] - centre) @ normal) > 0.5 * step_mm + _slack(image, world[pix], normal)
+        if off.any() and depth < MAX_SPLITS and (~off).sum() >= 3:
+            on = pix[~off]
+            centre, normal, rms = fit_plane_raw(points, point_pixel, on, centre=centre, normal=normal, step_mm=step_mm)
+            out.append(Region(on, centre, normal, rms, plane_area(image, world[on], normal)))
+            out += _pieces(pix[off], shape, world, image=image, points=points,
+                           point_pixel=point_pixel, step_mm=step_mm, depth=depth + 1)  # fmt: skip
+            continue
         out.append(Region(pix, centre, normal, rms, plane_area(image, world[pix], normal)))
     return out
 

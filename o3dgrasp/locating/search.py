@@ -56,8 +56,6 @@ class RegionFrame:
     raw_on_2d: np.ndarray
     raw_through_2d: np.ndarray
     raw_plane_2d: np.ndarray
-    raw_through_mm: np.ndarray
-    """The scan points of ``raw_through_2d`` themselves (world, mm)."""
 
     def world_from_plane(self) -> np.ndarray:
         m = np.eye(4)
@@ -123,13 +121,11 @@ def region_frame(
     raw_plane = (raw[plane & ~on] - centre) @ axes  # on the plane, outside the region
     lo = points_2d.min(axis=0) - margin_mm
     hi = points_2d.max(axis=0) + margin_mm
-    beyond = raw[raw_h < -step_mm]
-    cross = _ray_plane(scene, beyond, centre=centre, normal=normal)
-    ok = np.isfinite(cross[:, 0])
-    raw_through = (cross[ok] - centre) @ axes
-    near_2d = np.all((raw_through >= lo) & (raw_through <= hi), axis=1)
+    cross = _ray_plane(scene, raw[raw_h < -step_mm], centre=centre, normal=normal)
+    raw_through = (cross[np.isfinite(cross[:, 0])] - centre) @ axes
+    raw_through = raw_through[np.all((raw_through >= lo) & (raw_through <= hi), axis=1)]
     return RegionFrame(centre, b1, b2, normal, points_2d, edges_2d, through_2d, raw_on,
-                       raw_through[near_2d], raw_plane, beyond[ok][near_2d])  # fmt: skip
+                       raw_through, raw_plane)  # fmt: skip
 
 
 def _window(scene: ScanScene, pixels: np.ndarray, margin_mm: float) -> np.ndarray:
