@@ -274,9 +274,6 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
             faces.add(key)
             kept.append(h)
     if not kept:
-        _log.debug("region %.0f mm² at %s: %d candidates, none scores above 0 (best %.0f)",
-                   region.area_mm2, np.round(region.centre_mm, 1).tolist(), len(ranked),
-                   ranked[0][0])  # fmt: skip
         return None
     refined = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in kept]
     refined = [_surface_fit(scene, models[h.model_index], h, settings=settings, up=up) for h in refined]
