@@ -94,7 +94,7 @@ MIN_FACE_SHOWN = 0.15
 #: ... and at most this many more, the best of each other face of the bent part ranked first.
 BENT_EXTRA = 3
 #: A region's extents are measured after opening it with a square of this many pixels.
-OPENING_PX = 5
+OPENING_PX = 7
 #: The accepted pose must confirm at least this share of the region's pixels.
 MIN_REGION_EXPLAINED = 0.7
 
