@@ -326,20 +326,10 @@ def _grow(regions, labels, world, *, usable, shape, step_mm: float, image, raw, 
     out = []
     for k, r in enumerate(regions):
         pix = np.flatnonzero(flat == k)
-        centre, normal, rms = refit_plane(points[order[starts[k] : starts[k + 1]]],
-                                          *fit_plane(world[pix])[:2], step_mm=step_mm)  # fmt: skip
-        # Pixels off that plane by more than half a step (a sheet on this one, joined
-        # where both sides' normals straddle the step) are split off, in pieces.
-        off = np.abs((world[pix] - centre) @ normal) > 0.5 * step_mm + _slack(image, world[pix], normal)
-        if off.any():
-            on = pix[~off]
-            if len(on) >= 3:
-                centre, normal, rms = fit_plane_raw(points, point_pixel, on, centre=centre, normal=normal, step_mm=step_mm)
-                out.append(Region(on, centre, normal, rms, plane_area(image, world[on], normal)))
-            out += _pieces(pix[off], shape, world, image=image, points=points,
-                           point_pixel=point_pixel, step_mm=step_mm)
-            continue
-        out.append(Region(pix, centre, normal, rms, plane_area(image, world[pix], normal)))
+        plane = refit_plane(points[order[starts[k] : starts[k + 1]]],
+                            *fit_plane(world[pix])[:2], step_mm=step_mm)  # fmt: skip
+        out += _split(pix, plane, shape, world, image=image, points=points,
+                      point_pixel=point_pixel, step_mm=step_mm)  # fmt: skip
     out.sort(key=lambda r: -r.area_mm2)
     return [r for r in out if r.area_mm2 >= MIN_REGION_MM2]
 
@@ -358,38 +348,41 @@ def fit_plane_raw(points, point_pixel, pixels, *, centre, normal, step_mm: float
     return refit_plane(points[sel], centre, normal, step_mm=step_mm)
 
 
-#: How many times a piece split off a region is split again (three sheets stacked, ...).
+#: How many times a region is split: a piece split off is split again while it holds a
+#: second plane (three sheets stacked, ...).
 MAX_SPLITS = 4
 
 
-def _pieces(pixels, shape, world, *, image, points, point_pixel, step_mm: float,
-            depth: int = 1) -> list[Region]:  # fmt: skip
-    """The 8-connected pieces of *pixels*, each a region with its own plane; a piece that
-    holds pixels off its plane by more than half a step (a second sheet stacked on a
-    first, both split off together) is split the same way again."""
+def _split(pixels, plane, shape, world, *, image, points, point_pixel, step_mm: float,
+           depth: int = 0) -> list[Region]:  # fmt: skip
+    """*pixels* with their *plane* as regions: the pixels off it by more than half a step
+    (a sheet on this one, joined where both sides' normals straddle the step) are split
+    off in 8-connected pieces, each with its own plane and split the same way in turn."""
     from scipy import ndimage
 
+    centre, normal, rms = plane
+    off = np.abs((world[pixels] - centre) @ normal) > 0.5 * step_mm + _slack(image, world[pixels], normal)
+    on = pixels[~off]
+    # A split piece that is nearly all off its own plane is kept whole.
+    if not off.any() or depth >= MAX_SPLITS or (depth > 0 and len(on) < 3):
+        return [Region(pixels, centre, normal, rms, plane_area(image, world[pixels], normal))]
+    out = []
+    if len(on) >= 3:
+        centre, normal, rms = fit_plane_raw(points, point_pixel, on, centre=centre, normal=normal, step_mm=step_mm)
+        out.append(Region(on, centre, normal, rms, plane_area(image, world[on], normal)))
     h, w = shape
     mask = np.zeros(h * w, bool)
-    mask[pixels] = True
+    mask[pixels[off]] = True
     lab, count = ndimage.label(mask.reshape(h, w), structure=np.ones((3, 3)))
     lab = lab.ravel()
-    out = []
     for k in range(1, count + 1):
-        pix = np.flatnonzero(lab == k)
-        if len(pix) < 3:
+        piece = np.flatnonzero(lab == k)
+        if len(piece) < 3:
             continue
-        centre, normal, _ = fit_plane(world[pix])
-        centre, normal, rms = fit_plane_raw(points, point_pixel, pix, centre=centre, normal=normal, step_mm=step_mm)
-        off = np.abs((world[pix] - centre) @ normal) > 0.5 * step_mm + _slack(image, world[pix], normal)
-        if off.any() and depth < MAX_SPLITS and (~off).sum() >= 3:
-            on = pix[~off]
-            centre, normal, rms = fit_plane_raw(points, point_pixel, on, centre=centre, normal=normal, step_mm=step_mm)
-            out.append(Region(on, centre, normal, rms, plane_area(image, world[on], normal)))
-            out += _pieces(pix[off], shape, world, image=image, points=points,
-                           point_pixel=point_pixel, step_mm=step_mm, depth=depth + 1)  # fmt: skip
-            continue
-        out.append(Region(pix, centre, normal, rms, plane_area(image, world[pix], normal)))
+        first = fit_plane(world[piece])
+        piece_plane = fit_plane_raw(points, point_pixel, piece, centre=first[0], normal=first[1], step_mm=step_mm)
+        out += _split(piece, piece_plane, shape, world, image=image, points=points,
+                      point_pixel=point_pixel, step_mm=step_mm, depth=depth + 1)  # fmt: skip
     return out
 
 
