@@ -43,7 +43,15 @@ from .scene import (
     plane_area,
     read_scene,
 )
-from .search import COARSE_MM, face_hypotheses, refine, refine_surface, region_frame
+from .search import (
+    COARSE_MM,
+    align_edges,
+    face_hypotheses,
+    plane_axes,
+    refine,
+    refine_surface,
+    region_frame,
+)
 from .symmetry import polished
 from .verify import (
     MAX_CONTINUED,
@@ -198,9 +206,9 @@ def _search(scene: ScanScene, models: list[PartModel], *, settings: LocateSettin
 
 
 def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, explained, turns):
-    margin = max(f.radius_mm for m in models for f in m.faces) + COARSE_MM
-    frame = region_frame(scene, region, region.pixels, step_mm=settings.step_mm, margin_mm=margin)
-    extent, width = _extents(scene, region, frame.points_2d)
+    _, b1, b2 = plane_axes(scene, region)
+    extent, width = _extents(scene, region, (scene.points[region.pixels] - region.centre_mm)
+                             @ np.stack([b1, b2], axis=1))  # fmt: skip
     slack = 2 * COARSE_MM + 3 * scene.image.pixel_mm  # pixel centres stray past the edge
     def fits(face, *, inside: bool, least_shown: float = MIN_FACE_SHOWN) -> bool:
         if region.area_mm2 > 1.1 * face.area_mm2 + 4 * COARSE_MM**2:
@@ -219,11 +227,18 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     hidden = [(mi, fi) for mi, m in enumerate(models) for fi, f in enumerate(m.faces)
               if fits(f, inside=True, least_shown=0.0) and not fits(f, inside=True)]  # fmt: skip
 
+    margin = max(f.radius_mm for m in models for f in m.faces) + COARSE_MM
+    frame = region_frame(scene, region, region.pixels, step_mm=settings.step_mm,
+                         margin_mm=margin) if pairs else None  # fmt: skip
+
     def hypotheses(which):
         return [h for mi, fi in which for h in face_hypotheses(
             frame, models[mi].faces[fi], model_index=mi, face_index=fi, turns=turns[mi][fi])]  # fmt: skip
 
-    candidates = hypotheses(pairs)
+    def aligned(hs):
+        return [align_edges(frame, models[h.model_index].faces[h.face_index], h) for h in hs]
+
+    candidates = hypotheses(pairs)  # (none without a frame)
     if not candidates:
         _log.debug("region %.0f mm² at %s: no face fits (extent %.0f mm, width %.0f mm)",
                    region.area_mm2, np.round(region.centre_mm, 1).tolist(), extent, width)  # fmt: skip
@@ -234,8 +249,8 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     part_best = {}
     for h in candidates:
         part_best[h.model_index] = max(part_best.get(h.model_index, -math.inf), h.coarse_mm2)
-    candidates = [h for h in candidates if part_best[h.model_index] >= COARSE_SHARE * best_coarse
-                  and h.coarse_mm2 >= CANDIDATE_SHARE * best_coarse]  # fmt: skip
+    candidates = aligned([h for h in candidates if part_best[h.model_index] >= COARSE_SHARE * best_coarse
+                          and h.coarse_mm2 >= CANDIDATE_SHARE * best_coarse])  # fmt: skip
     tol = settings.tolerance_mm
 
     def rank(hs, *, stride_samples):
@@ -325,7 +340,7 @@ def _best_pose(scene, region: Region, models, *, settings: LocateSettings, up, e
     if check.visible_fraction < MOSTLY_COVERED and hidden:
         # A mostly covered part's patch may as well be a larger part showing too little of
         # itself to be posed: that part's best poses rival the one found.
-        extra = [h for _, h, _ in rank(hypotheses(hidden), stride_samples=RANKING_SAMPLES)[:REFINED]]
+        extra = [h for _, h, _ in rank(aligned(hypotheses(hidden)), stride_samples=RANKING_SAMPLES)[:REFINED]]
         extra = [refine(frame, models[h.model_index].faces[h.face_index], h) for h in extra]
         final = final + rank([h for h in extra if np.isfinite(h.world_from_object).all()],
                              stride_samples=0)  # fmt: skip

@@ -18,7 +18,7 @@ out, and the rest split into smooth regions.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -73,6 +73,31 @@ class ScanScene:
     box: tuple[np.ndarray, np.ndarray] | None = None
     surface: tuple[np.ndarray, np.ndarray] | None = None
     """The seen pixels that are not the bin's and have a normal: points and normals."""
+    point_order: np.ndarray | None = None
+    """The scan's points (indices) ordered by pixel; those of pixel ``p`` are
+    ``point_order[pixel_start[p]:pixel_start[p + 1]]``."""
+    pixel_start: np.ndarray | None = None
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def surface_tree(self):
+        """A k-d tree of :attr:`surface`'s points (built on first use)."""
+        tree = self.cache.get("surface_tree")
+        if tree is None:
+            from scipy.spatial import cKDTree
+
+            tree = self.cache["surface_tree"] = cKDTree(self.surface[0])
+        return tree
+
+    def window_points(self, bounds: tuple[int, int, int, int]) -> np.ndarray:
+        """The scan's points (indices, ascending) whose pixel lies in the image rectangle
+        ``rows r0:r1, columns c0:c1``."""
+        r0, r1, c0, c1 = bounds
+        w = self.shape[1]
+        rows = np.arange(r0, r1)
+        first = self.pixel_start[rows * w + c0]
+        count = self.pixel_start[rows * w + c1] - first
+        offsets = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        return np.sort(self.point_order[np.repeat(first, count) + offsets])
 
     def outside(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
         """Which points lie in the bin's solid (below its floor, beyond a box's walls below
@@ -137,9 +162,11 @@ def read_scene(
             regions = regions[:floor] + regions[floor + 1 :]
     box = bin_geometry.box_mm if bin_geometry is not None else None
     on_parts = np.flatnonzero(valid & ~bin_mask & np.isfinite(normals[:, 0]))
+    order = np.argsort(point_pixel, kind="stable")
+    start = np.searchsorted(point_pixel[order], np.arange(h * w + 1))
     return ScanScene(image, world, normals, valid, bin_mask, labels, pixel_area, tuple(regions),
                      points_mm, point_pixel, floor_plane, box,
-                     (world[on_parts], normals[on_parts]))  # fmt: skip
+                     (world[on_parts], normals[on_parts]), order, start)  # fmt: skip
 
 
 def _pixel_points(image: RangeImage) -> tuple[np.ndarray, np.ndarray]:

@@ -30,7 +30,7 @@ import scipy.fft
 from .model import Face, bilinear, face_cell
 from .scene import Region, ScanScene, neighbour_slices
 
-__all__ = ["Hypothesis", "RegionFrame", "face_hypotheses", "refine", "region_frame"]
+__all__ = ["Hypothesis", "RegionFrame", "align_edges", "face_hypotheses", "plane_axes", "refine", "region_frame"]
 
 #: The coarse search's cell, mm.
 COARSE_MM = 4.0
@@ -79,27 +79,32 @@ class Hypothesis:
     its cover where the scan sees through."""
 
 
-def region_frame(
-    scene: ScanScene, region: Region, pixels: np.ndarray, *, step_mm: float, margin_mm: float
-) -> RegionFrame:
-    """The region's plane frame and its 2-D rasters' inputs (see the module docstring)."""
-    view = scene.view
-    centre, normal = region.centre_mm, region.normal
-    towards = -view.directions(centre[None])[0]
+def plane_axes(scene: ScanScene, region: Region) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The region's normal turned towards the sensor and two in-plane axes (``b1``, ``b2``)."""
+    normal = region.normal
+    towards = -scene.view.directions(region.centre_mm[None])[0]
     if normal @ towards < 0:
         normal = -normal
     helper = np.eye(3)[0] if abs(normal[0]) < 0.9 else np.eye(3)[1]
     b1 = helper - (helper @ normal) * normal
     b1 /= np.linalg.norm(b1)
-    b2 = np.cross(normal, b1)
+    return normal, b1, np.cross(normal, b1)
+
+
+def region_frame(
+    scene: ScanScene, region: Region, pixels: np.ndarray, *, step_mm: float, margin_mm: float
+) -> RegionFrame:
+    """The region's plane frame and its 2-D rasters' inputs (see the module docstring)."""
+    centre = region.centre_mm
+    normal, b1, b2 = plane_axes(scene, region)
     axes = np.stack([b1, b2], axis=1)
-    pts = scene.points[pixels]
-    points_2d = (pts - centre) @ axes
-    edges = _down_edges(scene, pixels, centre=centre, normal=normal, step_mm=step_mm)
+    points_2d = (scene.points[pixels] - centre) @ axes
+    # Only the pixels of the image window around the region can matter.
+    bounds = _window(scene, pixels, margin_mm)
+    window = _window_pixels(scene, bounds)
+    edges = _down_edges(scene, pixels, bounds, centre=centre, normal=normal, step_mm=step_mm)
     on_plane = _on_plane(scene, edges, centre=centre, normal=normal) if len(edges) else np.zeros((0, 3))
     edges_2d = (on_plane[np.isfinite(on_plane[:, 0])] - centre) @ axes
-    # Only the pixels of the image window around the region can matter.
-    window = _window(scene, pixels, margin_mm)
     # Where the sensor sees past the plane: every valid pixel more than a step beyond it.
     height = (scene.points[window] - centre) @ normal
     with np.errstate(invalid="ignore"):
@@ -108,15 +113,13 @@ def region_frame(
     through_2d = (hit[np.isfinite(hit[:, 0])] - centre) @ axes
     # The scan's own points, for aligning the outline finer than a pixel: those on the
     # plane in the region's pixels, and those beyond it seen near the region.
-    inside = np.zeros(scene.valid.size + 1, np.int8)  # the last entry: no pixel
-    inside[window] = 1
-    inside[pixels] = 2
-    kind = inside[scene.point_pixel]
-    near = np.flatnonzero(kind > 0)
+    near = scene.window_points(bounds)
+    in_region = np.zeros(scene.valid.size, bool)
+    in_region[pixels] = True
     raw = scene.scan_mm[near]
     raw_h = (raw - centre) @ normal
     plane = np.abs(raw_h) <= 0.5 * step_mm
-    on = (kind[near] == 2) & plane
+    on = in_region[scene.point_pixel[near]] & plane
     raw_on = (raw[on] - centre) @ axes
     raw_plane = (raw[plane & ~on] - centre) @ axes  # on the plane, outside the region
     lo = points_2d.min(axis=0) - margin_mm
@@ -128,38 +131,47 @@ def region_frame(
                        raw_through, raw_plane)  # fmt: skip
 
 
-def _window(scene: ScanScene, pixels: np.ndarray, margin_mm: float) -> np.ndarray:
-    """The pixels (flat) of the image rectangle around *pixels* grown by *margin_mm* (at
-    the pixel's size on the scan: generous for a perspective view from above)."""
+def _window(scene: ScanScene, pixels: np.ndarray, margin_mm: float) -> tuple[int, int, int, int]:
+    """The image rectangle (rows r0:r1, columns c0:c1) around *pixels* grown by
+    *margin_mm* (at the pixel's size on the scan: generous for a perspective view from
+    above) and by at least a pixel."""
     h, w = scene.shape
     rows, cols = np.divmod(pixels, w)
     grow = math.ceil(margin_mm / scene.image.pixel_mm) + 1
     r0, r1 = max(int(rows.min()) - grow, 0), min(int(rows.max()) + grow + 1, h)
     c0, c1 = max(int(cols.min()) - grow, 0), min(int(cols.max()) + grow + 1, w)
+    return r0, r1, c0, c1
+
+
+def _window_pixels(scene: ScanScene, bounds) -> np.ndarray:
+    r0, r1, c0, c1 = bounds
     rr, cc = np.mgrid[r0:r1, c0:c1]
-    return (rr * w + cc).ravel()
+    return (rr * scene.shape[1] + cc).ravel()
 
 
-def _down_edges(scene: ScanScene, pixels, *, centre, normal, step_mm: float) -> np.ndarray:
+def _down_edges(scene: ScanScene, pixels, bounds, *, centre, normal, step_mm: float) -> np.ndarray:
     """Image coordinates (mm, ``(K, 2)``) of the midpoints between the region's pixels and
-    their neighbours more than a step beyond its plane."""
-    h, w = scene.shape
-    inside = np.zeros(h * w, bool)
-    inside[pixels] = True
-    inside = inside.reshape(h, w)
-    height = ((scene.points - centre) @ normal).reshape(h, w)
+    their neighbours more than a step beyond its plane (within the window *bounds*, which
+    holds the region and its neighbours)."""
+    w = scene.shape[1]
+    r0, r1, c0, c1 = bounds
+    wh, ww = r1 - r0, c1 - c0
+    rows, cols = np.divmod(pixels, w)
+    inside = np.zeros((wh, ww), bool)
+    inside[rows - r0, cols - c0] = True
+    height = ((scene.points[_window_pixels(scene, bounds)] - centre) @ normal).reshape(wh, ww)
     rc = []
     for dr, dc in ((0, 1), (1, 0)):
         for sign in (1, -1):
             if sign > 0:
-                a, b = neighbour_slices(h, w, dr, dc)
+                a, b = neighbour_slices(wh, ww, dr, dc)
             else:
-                b, a = neighbour_slices(h, w, dr, dc)
+                b, a = neighbour_slices(wh, ww, dr, dc)
             with np.errstate(invalid="ignore"):
                 m = inside[a] & ~inside[b] & (height[b] < -step_mm)
             r, c = np.nonzero(m)
-            r = r + a[0].start
-            c = c + a[1].start
+            r = r + a[0].start + r0
+            c = c + a[1].start + c0
             rc.append(np.stack([r + 0.5 + sign * dr * 0.5, c + 0.5 + sign * dc * 0.5], axis=1))
     rc = np.concatenate(rc)
     img = scene.image
@@ -196,7 +208,8 @@ def _intersect(base, direction, *, centre, normal) -> np.ndarray:
 def face_hypotheses(
     frame: RegionFrame, face: Face, *, model_index: int, face_index: int, turns: int = 1
 ) -> list[Hypothesis]:
-    """The best distinct poses of *face* in the region (see the module docstring)."""
+    """The best distinct coarse poses of *face* in the region (see the module docstring;
+    :func:`align_edges` aligns them)."""
     cell = COARSE_MM
     size = face_cell(face, cell)
     lo = frame.points_2d.min(axis=0) - face.radius_mm - cell
@@ -209,11 +222,17 @@ def face_hypotheses(
     out = []
     for angle, si, sj, value in peaks:
         t = lo + (np.array([sj, si]) + size // 2 + 0.5) * cell
-        theta, shift = _align_edges(frame.edges_2d, face, angle=angle, shift=t)
-        pose = _pose(frame, face.frame, theta=theta, shift=shift)
-        out.append(Hypothesis(model_index, face_index, pose, theta, shift,
+        pose = _pose(frame, face.frame, theta=angle, shift=t)
+        out.append(Hypothesis(model_index, face_index, pose, angle, t,
                               coarse_mm2=value * cell * cell))  # fmt: skip
     return out
+
+
+def align_edges(frame: RegionFrame, face: Face, h: Hypothesis) -> Hypothesis:
+    """A coarse hypothesis with its outline aligned on the region's down-step edges."""
+    theta, shift = _align_edges(frame.edges_2d, face, angle=h.theta, shift=h.shift)
+    pose = _pose(frame, face.frame, theta=theta, shift=shift)
+    return Hypothesis(h.model_index, h.face_index, pose, theta, shift, coarse_mm2=h.coarse_mm2)
 
 
 def refine(frame: RegionFrame, face: Face, h: Hypothesis) -> Hypothesis:
@@ -243,12 +262,19 @@ _FFT_SIZES = tuple(sorted({scipy.fft.next_fast_len(round(48 * 1.25**k), real=Tru
 def _coarse_peaks(score_grid: np.ndarray, face: Face, *, cell: float, size: int, turns: int):
     """(angle rad, shift row, shift col, value) of the best distinct correlation peaks."""
     gh, gw = score_grid.shape
-    # One square FFT size from a short list, so that a face's spectra serve many regions.
-    lh = lw = next(n for n in _FFT_SIZES if n >= max(gh, gw) + size - 1)
+    # The correlation is circular: shift s puts the mask's corner at s and its centre at
+    # s + size // 2.  For the shifts that keep the centre on the grid, the part of the
+    # mask past the grid's edge wraps onto the padding when the FFT is at least
+    # size // 2 + 1 longer than the grid; the other shifts are not looked at.  One square
+    # FFT size from a short list, so that a face's spectra serve many regions.
+    half = size // 2
+    lh = lw = next(n for n in _FFT_SIZES if n >= max(gh, gw) + half + 1)
     spectra = _face_spectra(face, cell=cell, size=size, shape=(lh, lw), turns=turns)
     g = scipy.fft.rfft2(score_grid.astype(np.float32), s=(lh, lw), workers=-1)
     corr = scipy.fft.irfft2(spectra * g[None], s=(lh, lw), workers=-1)
-    # Only shifts that keep the model's centre on the grid.
+    # Centres past the grid: shifts from grid - half to n - half (wrapped), row and column.
+    corr[:, gh - half : lh - half] = -np.inf
+    corr[:, :, gw - half : lw - half] = -np.inf
     flat = corr.reshape(len(corr), -1)
     best = np.argmax(flat, axis=1)
     values = flat[np.arange(len(flat)), best]
@@ -347,8 +373,6 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
     the face's material, those seen beyond it off it (a logistic fit of the outline, with
     a narrowing width); a fraction of the point spacing, where the pixels give one pixel.
     Returns the turn, the shift and the mean loss at the finest width."""
-    from scipy.optimize import minimize
-
     sdf, corner, cell = face.sdf()
     through_2d = frame.raw_through_2d
     pts = np.concatenate([frame.raw_on_2d, through_2d])
@@ -382,18 +406,58 @@ def _align_points(frame: RegionFrame, face: Face, *, theta: float, shift: np.nda
         if len(p) < 20:
             break
 
-        def loss(v, p=p, sg=sg, width=width):
-            z, jac = _outline_terms(v, p, sg=sg, width=width, at=at)
-            dz = 0.5 * (1.0 + np.tanh(0.5 * z)) * sg / width  # sigmoid(z) dz/dsd
-            return float(np.logaddexp(0.0, z).sum()), (jac * dz[:, None]).sum(axis=0)
-
-        result = minimize(loss, x, jac=True, method="BFGS", options={"maxiter": 12, "gtol": 1e-3})
-        if np.all(np.isfinite(result.x)):
-            x = result.x
-            mean_loss = float(result.fun) / len(p)
+        x_new, total = _newton(x, p, sg=sg, width=width, at=at)
+        if np.all(np.isfinite(x_new)):
+            x = x_new
+            mean_loss = total / len(p)
             last = (p, sg, width)
     sigma = _pose_sigma(last, x, face, at) if last is not None else math.inf
     return float(x[0]), x[1:].copy(), mean_loss, sigma
+
+
+#: The logistic fit's Newton iterations, at most, and the step (turn at the face's
+#: radius, and shift) below which it has converged, mm.
+_NEWTON_STEPS = 8
+_NEWTON_TOL_MM = 1e-3
+
+
+def _newton(x: np.ndarray, p: np.ndarray, *, sg: np.ndarray, width: float, at):
+    """Minimise the logistic loss ``sum(log(1 + exp(z)))`` over (theta, tx, ty) from *x*:
+    Gauss-Newton steps (the Hessian of the loss in ``z``, ``sigmoid'(z)``, times the
+    outer products of the gradients of ``z``), halved until the loss falls.  Returns
+    the minimiser and the loss there."""
+
+    def terms(v):
+        z, jac = _outline_terms(v, p, sg=sg, width=width, at=at)
+        return z, jac * (sg / width)[:, None]
+
+    def loss(z):
+        return float(np.logaddexp(0.0, z).sum())
+
+    radius = float(np.abs(p - x[1:]).max()) + 1.0  # the turn's lever, mm
+    z, dz = terms(x)
+    value = loss(z)
+    for _ in range(_NEWTON_STEPS):
+        sig = 0.5 * (1.0 + np.tanh(0.5 * z))
+        grad = dz.T @ sig
+        hess = (dz * (sig * (1.0 - sig))[:, None]).T @ dz
+        hess += 1e-9 * (np.trace(hess) + 1.0) * np.eye(3)
+        try:
+            step = -np.linalg.solve(hess, grad)
+        except np.linalg.LinAlgError:
+            break
+        for _ in range(6):
+            z_new, dz_new = terms(x + step)
+            value_new = loss(z_new)
+            if value_new <= value:
+                break
+            step = 0.5 * step
+        else:
+            break
+        x, z, dz, value = x + step, z_new, dz_new, value_new
+        if math.hypot(step[0] * radius, float(np.linalg.norm(step[1:]))) < _NEWTON_TOL_MM:
+            break
+    return x, value
 
 
 def _outline_terms(v: np.ndarray, p: np.ndarray, *, sg: np.ndarray, width: float, at):
@@ -468,21 +532,16 @@ def refine_surface(scene: ScanScene, samples_mm: np.ndarray, world_from_object: 
     the surface does not fix (a channel along its axis, whose ends are seen edge-on) are
     left as the outline fit put them (:func:`_constrained_step`).
     """
-    from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
 
     pose = world_from_object.copy()
-    x = samples_mm @ pose[:3, :3].T + pose[:3, 3]
-    lo, hi = x.min(axis=0) - 5.0, x.max(axis=0) + 5.0
-    q, qn = scene.surface
-    keep = np.all((q >= lo) & (q <= hi), axis=1)
-    target, normals = q[keep], qn[keep]
+    target, normals = scene.surface
     if len(target) < 50:
         return pose
-    tree = cKDTree(target)
+    tree = scene.surface_tree()
     for radius in _ICP_RADII_MM[:iterations]:
         x = samples_mm @ pose[:3, :3].T + pose[:3, 3]
-        d, idx = tree.query(x, distance_upper_bound=radius)
+        d, idx = tree.query(x, distance_upper_bound=radius, workers=-1)
         ok = np.isfinite(d)
         if ok.sum() < 30:
             break
