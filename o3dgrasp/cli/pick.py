@@ -9,6 +9,7 @@ import time
 from dataclasses import fields
 
 from ..results.picking import PickSettings
+from ._modelfree import add_model_free_options
 from ._options import add_viewer_options, xyz
 
 HELP = "choose, for the parts found in a filled bin, the grasps that are free right now"
@@ -53,6 +54,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="GRASPS.json",
         help="instead of --poses: locate the parts these grasps JSONs name in the scan, as "
         "'o3dgrasp locate' does, and pick from them (repeatable; lengths in the first one's units)",
+    )
+    found.add_argument(
+        "--model-free",
+        action="store_true",
+        help="no poses and no CAD: grasp the scan's own smooth regions (with -g gripper "
+        "files, --bin, and --thickness for the mass; docs/picking.md)",
     )
     p.add_argument(
         "--min-fitness",
@@ -130,12 +137,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="count grasps whose holding is unknown (null: no mass) as holding",
     )
     p.add_argument(
+        "-g",
         "--gripper",
         action="append",
-        metavar="NAME",
+        metavar="NAME|G.toml",
         help="only the grasps of this gripper (repeatable; default: every gripper of each "
-        "grasps JSON)",
+        "grasps JSON); with --model-free: a gripper file (repeatable, required)",
     )
+    add_model_free_options(p)
     p.add_argument(
         "--scan-units",
         choices=tuple(UNITS_TO_MM),
@@ -198,7 +207,10 @@ def settings_from_args(args: argparse.Namespace) -> PickSettings:
 
 
 def _units(args: argparse.Namespace) -> str:
-    """The unit of the run's lengths: POSES.json's, or with --grasps the first grasps JSON's."""
+    """The unit of the run's lengths: POSES.json's, or with --grasps the first grasps JSON's
+    (with --model-free the scan's)."""
+    if args.model_free:
+        return args.scan_units or "mm"
     if args.poses is not None:
         from ..document.poses import read_poses
 
@@ -244,6 +256,13 @@ def run(args: argparse.Namespace) -> int:
     if args.poses_out and not args.grasps:
         raise InvalidInputError("`--poses-out` writes what --grasps located: give --grasps")
     settings = settings_from_args(args)
+    if args.model_free:
+        from ._modelfree import run_model_free
+
+        return run_model_free(args, settings)
+    from ._modelfree import check_not_model_free
+
+    check_not_model_free(args)
     to_stdout = args.out == STDOUT
     with Outputs(inputs=[args.scene, *([args.poses] if args.poses else args.grasps)]) as outputs:
         out = outputs.file(args.out, "--out") if args.out and not to_stdout else None

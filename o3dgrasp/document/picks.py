@@ -22,6 +22,7 @@ from .writing import dumps, rounded
 
 if TYPE_CHECKING:
     from ..results import PickResult
+    from ..results.picking import ModelFreeResult
 
 __all__ = ["PickedInstance", "PicksDocument", "picks_bytes", "picks_to_dict", "read_picks"]
 
@@ -67,9 +68,46 @@ def picks_to_dict(result: PickResult) -> dict:
     }
 
 
-def picks_bytes(result: PickResult) -> bytes:
-    """The picks document as the bytes ``o3dgrasp pick --out`` writes (one free grasp a line)."""
-    return dumps(picks_to_dict(result), one_per_line=("free",)).encode("utf-8")
+def picks_bytes(result: PickResult | ModelFreeResult) -> bytes:
+    """The picks document as the bytes ``o3dgrasp pick --out`` writes (one free grasp a line);
+    of ``pick --model-free`` too."""
+    doc = picks_to_dict(result) if hasattr(result, "scene") else model_free_to_dict(result)
+    return dumps(doc, one_per_line=("free",)).encode("utf-8")
+
+
+#: Why a region of ``pick --model-free`` has no grasps at all.
+MASS_UNKNOWN = "mass_unknown"
+
+
+def model_free_to_dict(result: ModelFreeResult) -> dict:
+    """The picks document of ``pick --model-free`` (docs/formats.md): ``pick``'s, the regions
+    as its instances with their ``area_mm2``, ``centroid``, ``mass_kg`` and ``bounded``, and
+    each free grasp's ``holding_force_n``, ``safety_factor`` and ``peel_safety`` (null:
+    unknown)."""
+    doc = picks_to_dict(result.pick)
+    scale = 1.0 / UNITS_TO_MM[result.pick.scene.units]
+    out = []
+    for item, region, mass, (force, safety, peel), picks in zip(
+        doc["instances"], result.regions, result.mass_kg, result.holding,
+        result.pick.instances, strict=True,
+    ):  # fmt: skip
+        k = picks.free
+        for g, f, s_, p_ in zip(item["free"], rounded(force[k]), rounded(safety[k]),
+                                rounded(peel[k]), strict=True):  # fmt: skip
+            g["holding_force_n"] = f
+            g["safety_factor"] = s_
+            g["peel_safety"] = p_
+        head = {
+            "id": item["id"],
+            "area_mm2": rounded(region.area_mm2),
+            "centroid": rounded(region.centroid_mm * scale),
+            "mass_kg": None if mass is None else rounded(mass),
+            "bounded": region.bounded,
+        }
+        reason = {} if picks.verdict.size or mass is not None else {"reason": MASS_UNKNOWN}
+        out.append({**head, "free": item["free"], **reason, "rejected": item["rejected"]})
+    doc["instances"] = out
+    return doc
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,8 +176,10 @@ def _instance(where: str, index: int, item: object) -> PickedInstance:
         raise InvalidInputError(f"{at}: expected an object with a non-empty `id`")
     at += f" (id {item['id']!r})"
     free, rejected = item.get("free"), item.get("rejected")
-    if item.get("reason", "outside_bin") != "outside_bin":
-        raise InvalidInputError(f"{at}: `reason` must be \"outside_bin\", got {item['reason']!r}")
+    if item.get("reason", "outside_bin") not in ("outside_bin", MASS_UNKNOWN):
+        raise InvalidInputError(
+            f"{at}: `reason` must be \"outside_bin\" or \"{MASS_UNKNOWN}\", got {item['reason']!r}"
+        )
     if not isinstance(free, list) or not all(
         isinstance(g, dict) and set(_FREE_KEYS) <= set(g) for g in free
     ):

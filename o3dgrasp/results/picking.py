@@ -26,8 +26,10 @@ __all__ = [
     "BinScene",
     "InstanceGrasps",
     "InstancePicks",
+    "ModelFreeResult",
     "PickResult",
     "PickSettings",
+    "SurfaceRegion",
 ]
 
 #: Why a grasp is not free, in the order the checks are counted: a grasp that fails
@@ -273,4 +275,32 @@ class PickResult:
     instances: tuple[InstancePicks, ...]
     order: tuple[int, ...]
     pixel_mm: float
+    timings_s: dict[str, float]
+
+
+@dataclass(frozen=True, slots=True)
+class SurfaceRegion:
+    """One smooth region of the scan (world frame, mm)."""
+
+    id: str
+    pixels: np.ndarray
+    area_mm2: float
+    centroid_mm: np.ndarray
+    normal: np.ndarray
+    bounded: bool
+    world_from_region: np.ndarray
+    vertices_mm: np.ndarray
+    triangles: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class ModelFreeResult:
+    """The pick check of the regions (``pick.scene.instances[k]`` is ``regions[k]``), their
+    masses (kg, None: unknown) and per region the grasps' holding force, safety factor
+    and peel safety (arrays over the instance's grasps; NaN where unknown)."""
+
+    pick: PickResult
+    regions: tuple[SurfaceRegion, ...]
+    mass_kg: tuple[float | None, ...]
+    holding: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
     timings_s: dict[str, float]

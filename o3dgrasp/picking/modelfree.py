@@ -1,0 +1,179 @@
+"""Model-free picking (``pick --model-free``): grasps on the bin's scan itself, no CAD.
+
+1. **Regions** (:mod:`.regions`): the scan's smooth regions, each with its area, centroid,
+   whether it is bounded, and its mesh.
+2. **Mass**: a bounded region is a sheet of the given thickness and density with the
+   region's outline: ``area x thickness x density``, its centre of gravity the region's
+   centroid.  An unbounded region (or no ``thickness``) has an unknown mass.
+3. **Grasps per region**, as ``grasp`` makes them on a part: the region's mesh is
+   projected along its normal onto the image grid of ``pixel_size_mm`` (one view, the
+   one facing the sensor), H_og, H_ow, H_cog and H_s are computed per gripper footprint
+   and angle step and fused (eq. 4), the best per cell kept, and the grasps ranked with
+   their holding (:func:`o3dgrasp.pipeline.generate_grasps`).
+4. **Free** (:func:`o3dgrasp.picking.checks.check_picks`, the regions as its instances):
+   tilt, covered (every pad's footprint on the region's seen surface: ``min_seen_fraction``
+   1), collision (the gripper's swept column against the scan and the bin), holds.
+
+World frame, mm.  The result is a :class:`~o3dgrasp.results.picking.PickResult` whose
+instances are the regions, and the regions themselves (:class:`ModelFreeResult`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..results.picking import (
+    BinGeometry,
+    BinScene,
+    InstanceGrasps,
+    ModelFreeResult,
+    PickSettings,
+    SurfaceRegion,
+)
+from .regions import scan_regions
+
+__all__ = ["ModelFreeSettings", "model_free_picks"]
+
+#: Every pad must lie on seen material of its region.
+SEEN_FRACTION = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class ModelFreeSettings:
+    """What ``pick --model-free`` is told (lengths mm, density g/cm³).
+
+    ``thickness_mm`` None: the mass of every region is unknown.  ``pixel_size_mm`` and
+    ``grid_mm`` are ``grasp``'s; ``pick`` holds the pick check's settings.
+    """
+
+    pick: PickSettings
+    thickness_mm: float | None = None
+    density_g_cm3: float = 7.85
+    pixel_size_mm: float = 1.0
+    grid_mm: tuple[float, float] = (10.0, 10.0)
+    step_mm: float = 0.8
+
+
+def model_free_picks(
+    scan_mm: np.ndarray,
+    grippers: Sequence,
+    *,
+    bin_geometry: BinGeometry,
+    settings: ModelFreeSettings,
+    units: str = "mm",
+    scan_path: str = "<memory>",
+) -> ModelFreeResult:
+    """Grasps on the scan's regions and which of them are free (see the module docstring)."""
+    from .checks import check_picks
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    ps = settings.pick
+    found = scan_regions(
+        scan_mm, bin_geometry=bin_geometry, up=ps.up, sensor_mm=ps.sensor_mm,
+        step_mm=settings.step_mm, scan_pixel_mm=ps.scan_pixel_mm,
+    )  # fmt: skip
+    timings["regions"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    instances, masses, holding = [], [], []
+    for region in found.regions:
+        mass = _mass_kg(region, settings)
+        # A region of unknown mass has no free grasp unless unknown holding is allowed.
+        wanted = mass is not None or ps.allow_unknown_holds
+        made = _region_grasps(region, grippers, mass_kg=mass, settings=settings) if wanted else None
+        inst, hold = made if made is not None else _no_grasps(region, grippers)
+        instances.append(inst)
+        holding.append(hold)
+        masses.append(mass)
+    timings["grasps"] = time.perf_counter() - t0
+    scene = BinScene(scan_mm, tuple(instances), units, bin_geometry, scan_path, "<model-free>")
+    check_settings = PickSettings(
+        max_tilt_deg=ps.max_tilt_deg, up=ps.up, sensor_mm=ps.sensor_mm,
+        surface_tolerance_mm=ps.surface_tolerance_mm, min_seen_fraction=SEEN_FRACTION,
+        approach_distance_mm=ps.approach_distance_mm, allow_unknown_holds=ps.allow_unknown_holds,
+        scan_pixel_mm=ps.scan_pixel_mm, bin_clearance_mm=ps.bin_clearance_mm,
+    )  # fmt: skip
+    t0 = time.perf_counter()
+    pick = check_picks(scene, check_settings)
+    timings["checks"] = time.perf_counter() - t0
+    return ModelFreeResult(pick, found.regions, tuple(masses), tuple(holding), timings)
+
+
+def _mass_kg(region: SurfaceRegion, settings: ModelFreeSettings) -> float | None:
+    """A bounded region's mass as a sheet: area x thickness x density (None: unknown)."""
+    if settings.thickness_mm is None or not region.bounded:
+        return None
+    volume_cm3 = region.area_mm2 * settings.thickness_mm / 1000.0
+    return volume_cm3 * settings.density_g_cm3 / 1000.0
+
+
+def _region_grasps(region: SurfaceRegion, grippers, *, mass_kg, settings: ModelFreeSettings):
+    """The region's grasps (``grasp``'s pipeline on its mesh) as a pick-check instance, and
+    their holding force, safety factor and peel safety."""
+    from ..part import make_part
+    from ..pipeline import generate_grasps
+    from ..settings import Settings
+
+    part = make_part(
+        region.vertices_mm, region.triangles, path=f"<{region.id}>", seen_from=np.array([0.0, 0.0, 1.0])
+    )
+    run = Settings(
+        pixel_size_mm=settings.pixel_size_mm, grid_mm=settings.grid_mm, view_axes="world",
+        mass_kg=mass_kg, min_view_fraction=0.0,
+    )  # fmt: skip
+    quiet = logging.getLogger("o3dgrasp.holding")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # an open mesh's unknown mass is the region's, said by `bounded`
+    try:
+        result = generate_grasps(part, list(grippers), run)
+    finally:
+        quiet.setLevel(level)
+    blocks = [(gi, g) for gi, g in enumerate(result.grippers) if g.grasps]
+    if not blocks:
+        return None
+    used = tuple(g.gripper for _, g in blocks)
+    width = max(g.pad_count for g in used)
+    grasps = [(k, gr) for k, (_, g) in enumerate(blocks) for gr in g.grasps]
+    on = np.zeros((len(grasps), width), bool)
+    for row, (k, gr) in enumerate(grasps):
+        pads = np.asarray(gr.pads_on, bool) if gr.pads_on else np.ones(used[k].pad_count, bool)
+        on[row, : len(pads)] = pads | (not used[k].switchable)
+    holds = np.array([-1 if gr.holds is None else int(gr.holds) for _, gr in grasps], np.int8)
+    inst = InstanceGrasps(
+        region.id,
+        part,
+        region.world_from_region,
+        "",
+        used,
+        np.array([k for k, _ in grasps], np.int64),
+        np.array([gr.rank for _, gr in grasps], np.int64),
+        np.array([gr.score for _, gr in grasps], np.float64),
+        np.stack([gr.object_from_tcp for _, gr in grasps]).astype(np.float64),
+        on,
+        holds,
+    )
+    force = np.array([gr.holding_force_n for _, gr in grasps], np.float64)
+    safety = np.array([math.nan if gr.safety_factor is None else gr.safety_factor for _, gr in grasps])
+    peel = np.array([math.nan if gr.peel_safety is None else gr.peel_safety for _, gr in grasps])
+    return inst, (force, safety, peel)
+
+
+def _no_grasps(region: SurfaceRegion, grippers):
+    """A region without grasps, as a pick-check instance."""
+    from ..part import make_part
+
+    part = make_part(region.vertices_mm, region.triangles, path=f"<{region.id}>",
+                     seen_from=np.array([0.0, 0.0, 1.0]))  # fmt: skip
+    none = np.zeros(0)
+    inst = InstanceGrasps(
+        region.id, part, region.world_from_region, "", tuple(grippers),
+        np.zeros(0, np.int64), np.zeros(0, np.int64), none, np.zeros((0, 4, 4)),
+        np.zeros((0, max(g.pad_count for g in grippers)), bool), np.zeros(0, np.int8),
+    )  # fmt: skip
+    return inst, (none, none, none)

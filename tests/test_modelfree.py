@@ -1,0 +1,192 @@
+"""``pick --model-free``: regions of the scan, their mass, grasps, the judge, the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from o3dgrasp.picking.inputs import box_bin
+from o3dgrasp.picking.modelfree import ModelFreeSettings, model_free_picks
+from o3dgrasp.results.picking import PickSettings
+from o3dgrasp.testing import modelfree_score as judge
+from o3dgrasp.testing import parts, sheet_bins
+from o3dgrasp.testing.bins import PlacedPart
+
+from .conftest import run_cli
+
+BIN = ((0.0, 0.0, 0.0), (450.0, 330.0, 150.0))
+SENSOR = (225.0, 165.0, 1000.0)
+PAD = """name = "pad_20"
+kind = "vacuum"
+compliance = 1.0
+vacuum_kpa = 60.0
+max_open_fraction = 0.0
+[[pads]]
+shape = "circle"
+diameter = 20.0
+x = 0.0
+y = 0.0
+"""
+
+
+@pytest.fixture(scope="module")
+def pad(tmp_path_factory):
+    from o3dgrasp.gripper import load_gripper
+
+    path = tmp_path_factory.mktemp("grippers") / "pad_20.toml"
+    path.write_text(PAD, encoding="utf-8")
+    return load_gripper(path)
+
+
+def _plate(ident: str, size=(120.0, 80.0), *, at=(225.0, 165.0, 0.0), yaw_deg: float = 0.0):
+    v, t = parts.narrow_strip(size_xy=size, thickness_mm=2.0)
+    v = v - (size[0] / 2.0, size[1] / 2.0, 0.0)
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    m = np.eye(4)
+    m[:2, :2] = [[c, -s], [s, c]]
+    m[:3, 3] = (at[0], at[1], at[2] - float(v[:, 2].min()))
+    return PlacedPart(ident, "plate", v, t, m)
+
+
+def _run(placed, grippers, *, thickness_mm=2.0, spacing_mm=1.0):
+    scan = sheet_bins.pinhole_scan(placed, sensor_mm=SENSOR, spacing_mm=spacing_mm, seed=0)
+    settings = ModelFreeSettings(PickSettings(sensor_mm=SENSOR), thickness_mm=thickness_mm)
+    return scan, model_free_picks(scan, grippers, bin_geometry=box_bin(*BIN), settings=settings)
+
+
+def _offered(result, gripper_name: str) -> np.ndarray:
+    out = []
+    for i in result.pick.order:
+        inst, picks = result.pick.scene.instances[i], result.pick.instances[i]
+        mine = [inst.grippers[j].name == gripper_name for j in inst.gripper_index[picks.free]]
+        out.append(picks.world_from_tcp[picks.free[mine]])
+    return np.concatenate(out) if out else np.zeros((0, 4, 4))
+
+
+def test_lone_plate_is_one_bounded_region_with_its_mass_and_a_holding_first_grasp(pad):
+    placed = [_plate("a", yaw_deg=20.0)]
+    _, result = _run(placed, [pad])
+    assert len(result.regions) == 1
+    region = result.regions[0]
+    assert region.bounded
+    assert region.area_mm2 == pytest.approx(120.0 * 80.0, rel=0.04)
+    # the area centroid is the plate's centre, the mass a 2 mm steel sheet of that area
+    assert np.linalg.norm(region.centroid_mm[:2] - (225.0, 165.0)) < 1.5
+    assert result.mass_kg[0] == pytest.approx(region.area_mm2 * 2.0 * 7.85e-6, rel=1e-9)
+    offered = _offered(result, "pad_20")
+    assert len(offered)
+    truth = judge.true_scene(placed, *BIN, density_g_cm3=7.85)
+    assert judge.judge(offered[:1], pad, truth).all()
+    assert np.linalg.norm(offered[0, :2, 3] - (225.0, 165.0)) < 15.0
+
+
+def test_a_plate_partly_under_another_is_unbounded_and_offers_nothing(pad):
+    below = _plate("below", at=(180.0, 165.0, 0.0))
+    above = _plate("above", at=(260.0, 165.0, 2.3))
+    _, result = _run([below, above], [pad])
+    by_height = sorted(result.regions, key=lambda r: r.centroid_mm[2])
+    assert not by_height[0].bounded  # its edge runs under the upper plate
+    assert by_height[-1].bounded
+    ids = [result.pick.scene.instances[i].id for i in result.pick.order]
+    assert by_height[0].id not in ids
+
+
+def test_no_pad_on_a_plate_too_heavy_for_it(pad):
+    # 40 mm of steel: about 30 kg on a 120 x 80 mm plate; a 20 mm pad pulls 19 N
+    _, result = _run([_plate("a")], [pad], thickness_mm=40.0)
+    assert result.regions[0].bounded
+    assert not len(_offered(result, "pad_20"))
+    assert result.pick.instances[0].rejected()["holds"] > 0
+
+
+def test_an_empty_bin_offers_nothing(pad):
+    _, result = _run([], [pad], spacing_mm=2.0)
+    assert result.pick.order == ()
+
+
+def test_judge_known_answers(pad):
+    """The judge itself: at the plate's centre a grasp holds; over the plate's edge, off the
+    part, tilted out of compliance or with a non-rigid matrix it does not."""
+    truth = judge.true_scene([_plate("a")], *BIN, density_g_cm3=7.85)
+    down = np.diag([1.0, -1.0, -1.0, 1.0])
+
+    def at(x, y, z=2.0):
+        m = down.copy()
+        m[:3, 3] = (x, y, z)
+        return m
+
+    tilted = at(225.0, 165.0)
+    c, s = math.cos(math.radians(10)), math.sin(math.radians(10))
+    tilted[:3, :3] = tilted[:3, :3] @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    skew = at(225.0, 165.0)
+    skew[0, 1] = 0.01
+    grasps = np.stack([at(225.0, 165.0), at(225.0 + 55.0, 165.0), at(20.0, 20.0), tilted, skew])
+    assert judge.judge(grasps, pad, truth).tolist() == [True, False, False, False, False]
+
+
+def test_precision_at_reads_offers_in_order():
+    holds = np.array([True, False, True])
+    tcp = np.array([[0.0, 0, 0], [5.0, 0, 0], [30.0, 0, 0]])
+    p1, _p10, good, den = judge.precision_at(holds, tcp, available=10)
+    assert (p1, good, den) == (1.0, 2, 10)  # the second is within 20 mm of the first
+    assert judge.precision_at(np.zeros(0, bool), np.zeros((0, 3)), available=0)[:2] == (1.0, 1.0)
+    assert judge.precision_at(np.zeros(0, bool), np.zeros((0, 3)), available=3)[0] == 0.0
+
+
+@pytest.fixture(scope="module")
+def scan_file(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("modelfree")
+    scan = sheet_bins.pinhole_scan([_plate("a")], sensor_mm=SENSOR, spacing_mm=1.5, seed=0)
+    np.save(folder / "scan.npy", scan)
+    (folder / "pad_20.toml").write_text(PAD, encoding="utf-8")
+    return folder
+
+
+def test_cli_writes_the_picks_document_with_the_region_keys(scan_file):
+    out = scan_file / "picks.json"
+    r = run_cli("pick", "--scene", str(scan_file / "scan.npy"), "--model-free", "-g",
+                str(scan_file / "pad_20.toml"), "--bin", "0,0,0,450,330,150", "--sensor",
+                "225,165,1000", "--thickness", "2", "--out", str(out))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert doc["order"] == ["region_1"]
+    inst = doc["instances"][0]
+    assert inst["bounded"] is True and inst["mass_kg"] > 0 and inst["area_mm2"] > 9000
+    assert inst["free"] and {"holding_force_n", "safety_factor", "peel_safety"} <= set(inst["free"][0])
+    from o3dgrasp.document import read_picks
+
+    assert read_picks(out).order == ("region_1",)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ((), "needs at least one gripper file"),
+        (("-g", "PAD", "-g", "PAD"), "two grippers share a name"),
+        (("-g", "PAD", "--thickness", "0"), "`--thickness` must be a positive number"),
+        (("-g", "PAD", "--density", "nan"), "`--density` must be a positive number"),
+    ],
+)
+def test_cli_errors(scan_file, extra, message):
+    pad_path = str(scan_file / "pad_20.toml")
+    args = [a.replace("PAD", pad_path) for a in extra]
+    r = run_cli("pick", "--scene", str(scan_file / "scan.npy"), "--model-free", "--bin",
+                "0,0,0,450,330,150", *args, "--out", str(scan_file / "never.json"))  # fmt: skip
+    assert r.returncode == 2
+    assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (scan_file / "never.json").exists()
+
+
+def test_cli_needs_a_bin_and_no_poses(scan_file):
+    pad_path = str(scan_file / "pad_20.toml")
+    r = run_cli("pick", "--scene", str(scan_file / "scan.npy"), "--model-free", "-g", pad_path)
+    assert r.returncode == 2 and "needs --bin" in r.stderr
+    r = run_cli("pick", "--scene", str(scan_file / "scan.npy"), "--model-free", "--poses",
+                "x.json", "-g", pad_path, "--bin", "0,0,0,450,330,150")  # fmt: skip
+    assert r.returncode == 2 and "not allowed with" in r.stderr
+    r = run_cli("pick", "--scene", str(scan_file / "scan.npy"), "--poses", "x.json",
+                "--thickness", "2")  # fmt: skip
+    assert r.returncode == 2 and "`--thickness` is an option of --model-free" in r.stderr
