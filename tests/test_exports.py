@@ -22,7 +22,7 @@ from o3dgrasp.errors import InvalidInputError
 from o3dgrasp.gripper import gripper_from_dict
 from o3dgrasp.testing import shapes
 
-from .conftest import write_mesh
+from .conftest import run_cli, write_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 BRACKET = str(ROOT / "samples/parts/bent_bracket.stl")
@@ -813,3 +813,47 @@ def test_a_gripper_without_grasps_exports_empty_lists(tmp_path, bracket_doc):
     assert main(["-q", "export", str(path), "-f", "graspgen", "-o", str(out)]) == 2
     assert not out.exists()
     assert export(tmp_path, path, "csv").read_text().count("\n") == 1
+
+
+def test_suctionnet_rows_are_the_free_grasps_in_pick_order(tmp_path):
+    """`export --format suctionnet` of a `pick --model-free` document: one row per free grasp
+    in pick order, [score, -approach, TCP] in metres (or mm), `arr_0` in a .npz, the
+    scores strictly decreasing in (0, 1]."""
+    import json
+
+    from o3dgrasp.testing import parts, sheet_bins
+    from o3dgrasp.testing.bins import PlacedPart
+
+    v, t = parts.narrow_strip(size_xy=(120.0, 80.0), thickness_mm=2.0)
+    pose = np.eye(4)
+    pose[:3, 3] = (165.0, 125.0, 0.0)
+    scan = sheet_bins.pinhole_scan([PlacedPart("a", "plate", v, t, pose)],
+                                   sensor_mm=(225.0, 165.0, 1000.0), spacing_mm=1.5, seed=0)  # fmt: skip
+    np.save(tmp_path / "scan.npy", scan)
+    (tmp_path / "pad.toml").write_text(
+        'name = "pad"\nkind = "vacuum"\ncompliance = 1.0\nvacuum_kpa = 60.0\n'
+        '[[pads]]\nshape = "circle"\ndiameter = 20.0\nx = 0.0\ny = 0.0\n', encoding="utf-8"
+    )
+    picks = tmp_path / "picks.json"
+    r = run_cli("pick", "--scene", str(tmp_path / "scan.npy"), "--model-free", "-g",
+                str(tmp_path / "pad.toml"), "--bin", "0,0,0,450,330,150", "--sensor",
+                "225,165,1000", "--thickness", "2", "--out", str(picks))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(picks.read_text())
+    free = [g for ident in doc["order"] for i in doc["instances"] if i["id"] == ident for g in i["free"]]
+    assert len(free) >= 2
+    for suffix, units, scale in ((".npz", "m", 1e-3), (".npy", "mm", 1.0)):
+        out = tmp_path / f"rows{suffix}"
+        r = run_cli("export", str(picks), "--format", "suctionnet", "--units", units, "--out", str(out))
+        assert r.returncode == 0, r.stderr
+        rows = np.load(out)["arr_0"] if suffix == ".npz" else np.load(out)
+        assert rows.dtype == np.float32 and rows.shape == (len(free), 7)
+        m = np.array([g["world_from_tcp"] for g in free])
+        assert np.abs(rows[:, 4:7] - m[:, :3, 3] * scale).max() <= 0.01 * scale
+        assert np.abs(rows[:, 1:4] + m[:, :3, 2]).max() < 1e-6
+        assert np.all(np.diff(rows[:, 0]) < 0) and rows[0, 0] == 1.0 and rows[-1, 0] > 0
+    r = run_cli("export", str(picks), "--format", "suctionnet", "--out", str(tmp_path / "rows.csv"))
+    assert r.returncode == 2 and ".npy" in r.stderr
+    r = run_cli("export", str(picks), "--format", "suctionnet", "--gripper", "nope",
+                "--out", str(tmp_path / "x.npy"))  # fmt: skip
+    assert r.returncode == 2 and "no free grasp of gripper 'nope'" in r.stderr

@@ -19,17 +19,7 @@ from .conftest import run_cli
 
 BIN = ((0.0, 0.0, 0.0), (450.0, 330.0, 150.0))
 SENSOR = (225.0, 165.0, 1000.0)
-PAD = """name = "pad_20"
-kind = "vacuum"
-compliance = 1.0
-vacuum_kpa = 60.0
-max_open_fraction = 0.0
-[[pads]]
-shape = "circle"
-diameter = 20.0
-x = 0.0
-y = 0.0
-"""
+PAD = judge.GRIPPERS["pad_20"]
 
 
 @pytest.fixture(scope="module")
@@ -125,6 +115,25 @@ def test_judge_known_answers(pad):
     skew[0, 1] = 0.01
     grasps = np.stack([at(225.0, 165.0), at(225.0 + 55.0, 165.0), at(20.0, 20.0), tilted, skew])
     assert judge.judge(grasps, pad, truth).tolist() == [True, False, False, False, False]
+
+
+def test_judge_weighs_a_magnet_by_its_holding_pressure(tmp_path):
+    """A 40 x 20 mm magnet at 12 N/cm² pulls 96 N: it holds a 3 kg block (twice its weight
+    is 59 N) at its centre, and a 6 kg one (118 N) not."""
+    from o3dgrasp.gripper import load_gripper
+
+    (tmp_path / "m.toml").write_text(
+        'name = "m"\nkind = "magnetic"\ncompliance = 0.5\nholding_n_per_cm2 = 12.0\n'
+        '[[pads]]\nshape = "rect"\nwidth = 40.0\nheight = 20.0\nx = 0.0\ny = 0.0\n', encoding="utf-8")
+    magnet = load_gripper(tmp_path / "m.toml")
+    grasp = np.diag([1.0, -1.0, -1.0, 1.0])
+    for thickness, holds in ((40.0, True), (80.0, False)):
+        v, t = parts.narrow_strip(size_xy=(120.0, 80.0), thickness_mm=thickness)
+        block = PlacedPart("b", "block", v - (60.0, 40.0, 0.0), t, np.eye(4) + np.pad(
+            np.array([[225.0], [165.0], [0.0]]), ((0, 1), (3, 0))))  # fmt: skip
+        truth = judge.true_scene([block], *BIN, density_g_cm3=7.85)
+        grasp[:3, 3] = (225.0, 165.0, thickness)
+        assert judge.judge(grasp[None], magnet, truth).tolist() == [holds]
 
 
 def test_precision_at_reads_offers_in_order():

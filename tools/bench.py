@@ -21,6 +21,7 @@ processes, ``o3dgrasp batch`` with 2 and 1 workers, a re-run with nothing change
 engine's overhead per part against the same work in a plain loop in one process.
 
     python tools/bench.py --pick             # only the bin-picking section (o3dgrasp pick)
+    python tools/bench.py --model-free       # only the model-free section (pick --model-free)
 
 The bin-picking section drops 10 sample parts into a bin (o3dgrasp.testing.bins, cached in
 /tmp), scans it at 1 point/mm², gives each part 1,000 grasps and times ``check_picks`` (every
@@ -62,6 +63,7 @@ PANEL_BEGIN, PANEL_END = "<!-- bench-panel:begin -->", "<!-- bench-panel:end -->
 BATCH_BEGIN, BATCH_END = "<!-- bench-batch:begin -->", "<!-- bench-batch:end -->"
 PICK_BEGIN, PICK_END = "<!-- bench-pick:begin -->", "<!-- bench-pick:end -->"
 LOCATE_BEGIN, LOCATE_END = "<!-- bench-locate:begin -->", "<!-- bench-locate:end -->"
+MODELFREE_BEGIN, MODELFREE_END = "<!-- bench-modelfree:begin -->", "<!-- bench-modelfree:end -->"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -108,6 +110,13 @@ def main(argv: list[str] | None = None) -> int:
         help="the recipe starts no registration after S seconds in a bin "
         f"(default {RECIPE_BUDGET_S:g})",
     )
+    parser.add_argument(
+        "--model-free", action="store_true", help="only the model-free picking section"
+    )
+    parser.add_argument(
+        "--model-free-bins", type=int, default=20, metavar="N",
+        help="bins of the model-free section, seeds 0 .. N-1 (default 20)",
+    )  # fmt: skip
     parser.add_argument("--locate-worker", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--recipe-worker", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--pick-worker", help=argparse.SUPPRESS)
@@ -124,6 +133,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.recipe_worker is not None:
         out = recipe_worker(args.recipe_worker, args.locate_instances, args.recipe_budget)
         print(json.dumps(out))
+        return 0
+    if args.model_free:
+        from bench_modelfree import section as model_free_section
+
+        text = model_free_section(args.model_free_bins)
+        print(text)
+        if args.write:
+            _write_block(text, MODELFREE_BEGIN, MODELFREE_END)
         return 0
     if args.locate:
         section, ok = locate_section(

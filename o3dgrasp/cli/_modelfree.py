@@ -83,6 +83,7 @@ def run_model_free(args: argparse.Namespace, pick) -> int:
     from ..gripper import load_gripper
     from ..picking.inputs import parse_bin, read_scan
     from ..picking.modelfree import model_free_picks
+    from ._options import finish_outputs, say_written
 
     if args.poses_out:
         raise InvalidInputError("`--poses-out` writes what --grasps located: give --grasps")
@@ -117,26 +118,23 @@ def run_model_free(args: argparse.Namespace, pick) -> int:
                                   units=units, scan_path=args.scene)  # fmt: skip
         _log.info("model-free picking in %.3f s: %s", time.perf_counter() - t0,
                   ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in result.timings_s.items()))  # fmt: skip
-        if rrd is not None or args.spawn or args.connect:
-            from ..recording import log_picks, open_recording
-
-            with open_recording(outputs, rrd, spawn=args.spawn, connect=args.connect) as rec:
-                log_picks(result.pick, rec)
         data = picks_bytes(result)
-        if out is not None:
-            outputs.stage(out, data)
-        outputs.commit()
+        finish_outputs(outputs, args, out=out, rrd=rrd, data=data,
+                       record=lambda rec: _log_picks(result.pick, rec))  # fmt: skip
     if to_stdout:
         sys.stdout.write(data.decode("utf-8"))
         sys.stdout.flush()
     if not args.quiet:
         say = sys.stderr if to_stdout else sys.stdout
         print_model_free_summary(result, settings, file=say)
-        if args.out and not to_stdout:
-            print(f"wrote {args.out}", file=say)
-        if args.rrd:
-            print(f"wrote {args.rrd}; look at it with: rerun {args.rrd}", file=say)
+        say_written(args, to_stdout=to_stdout, file=say)
     return 0
+
+
+def _log_picks(result, rec) -> None:
+    from ..recording import log_picks
+
+    log_picks(result, rec)
 
 
 def print_model_free_summary(result, settings, *, file=None) -> None:

@@ -361,3 +361,27 @@ def xyz(text: str) -> tuple[float, float, float]:
     if len(values) != 3:
         raise argparse.ArgumentTypeError(f"expected X,Y,Z, got {text!r}")
     return values  # type: ignore[return-value]
+
+
+def finish_outputs(outputs, args: argparse.Namespace, *, out, rrd, record, data: bytes) -> None:
+    """The end of a command that writes a document and may record: *record(rec)* into the
+    recording (``--rrd``, ``--spawn``, ``--connect``), *data* staged at ``--out``, then
+    everything written together (atomically)."""
+    if rrd is not None or args.spawn or args.connect:
+        from ..recording import open_recording
+
+        with open_recording(outputs, rrd, spawn=args.spawn, connect=args.connect) as rec:
+            record(rec)
+    if out is not None:
+        outputs.stage(out, data)
+    outputs.commit()
+
+
+def say_written(args: argparse.Namespace, *, to_stdout: bool, file, also=()) -> None:
+    """The lines naming what was written: ``--out``, the files *also* names, ``--rrd``."""
+    if args.out and not to_stdout:
+        print(f"wrote {args.out}", file=file)
+    for path in also:
+        print(f"wrote {path}", file=file)
+    if args.rrd:
+        print(f"wrote {args.rrd}; look at it with: rerun {args.rrd}", file=file)

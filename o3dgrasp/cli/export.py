@@ -12,6 +12,8 @@ from ..exports import FORMATS, METRE_FORMATS, ROS_FORMATS, ROS_VERSIONS, ROTATIO
 HELP = "write the grasps of a grasps JSON as ROS, MoveIt, GraspGen or CSV"
 
 _log = logging.getLogger(__name__)
+#: The format that reads a picks document (``pick --out``), not a grasps document.
+SUCTIONNET = "suctionnet"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -30,8 +32,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "--out grasps_abb.csv"
         ),
     )
-    p.add_argument("document", metavar="GRASPS.json", help="the JSON of 'o3dgrasp grasp --out'")
-    p.add_argument("--format", "-f", required=True, choices=tuple(FORMATS), help="what to write")
+    p.add_argument(
+        "document",
+        metavar="GRASPS.json",
+        help="the JSON of 'o3dgrasp grasp --out' (with --format suctionnet: of 'o3dgrasp pick --out')",
+    )
+    p.add_argument(
+        "--format", "-f", required=True, choices=(*FORMATS, SUCTIONNET), help="what to write"
+    )
     p.add_argument(
         "--out",
         "-o",
@@ -142,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
     from .._files import STDOUT, Outputs
     from ..exports import export_bytes, read_document
 
+    if args.format == SUCTIONNET:
+        return _suctionnet(args)
     options = _options(args)
     to_stdout = args.out == STDOUT
     with Outputs(inputs=[args.document]) as outputs:
@@ -177,4 +187,36 @@ def run(args: argparse.Namespace) -> int:
             f"to {where}",
             file=say,
         )
+    return 0
+
+
+
+def _suctionnet(args: argparse.Namespace) -> int:
+    """``--format suctionnet``: a picks JSON's free grasps as SuctionNet-1Billion's rows."""
+    from pathlib import Path
+
+    from .._files import STDOUT, Outputs
+    from ..document import read_picks
+    from ..exports.suctionnet import suction_rows, suctionnet_bytes
+
+    given = {"--ros": args.ros, "--decimals": args.decimals, "--rotation": args.rotation,
+             "--flange-link": args.flange_link, "--max-grasps": args.max_grasps}  # fmt: skip
+    for option, value in given.items():
+        if value is not None:
+            raise InvalidInputError(f"{option} does not apply to --format suctionnet")
+    if args.frame != "object":
+        raise InvalidInputError("--frame does not apply to --format suctionnet (world frame)")
+    suffix = Path(args.out).suffix.lower() if args.out != STDOUT else ""
+    if suffix not in (".npy", ".npz"):
+        raise InvalidInputError(
+            f"--out {args.out}: --format suctionnet writes a .npy (numpy.save) or .npz "
+            "(numpy.savez) file"
+        )
+    with Outputs(inputs=[args.document]) as outputs:
+        out = outputs.file(args.out, "--out")
+        rows = suction_rows(read_picks(args.document), gripper=args.gripper, units=args.units)
+        outputs.stage(out, suctionnet_bytes(rows, npz=suffix == ".npz"))
+        outputs.commit()
+    if not args.quiet:
+        print(f"wrote {len(rows)} free grasps as suctionnet ({args.units}) to {args.out}")
     return 0

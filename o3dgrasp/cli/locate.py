@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from ._options import add_viewer_options, xyz
+from ._options import add_viewer_options, finish_outputs, say_written, xyz
 
 HELP = "find each part in a filled bin's scan from its CAD and write their poses (POSES.json)"
 
@@ -101,27 +101,22 @@ def run(args: argparse.Namespace) -> int:
         result = locate_parts(scan, list(parts), settings=settings, bin_geometry=bin_geometry,
                               scan_path=args.scene, units=units)  # fmt: skip
         _log.info("locate: %s", ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in result.timings_s.items()))
-        if rrd is not None or args.spawn or args.connect:
-            from ..recording import open_recording
-            from ..recording.locate import log_located
-
-            with open_recording(outputs, rrd, spawn=args.spawn, connect=args.connect) as rec:
-                log_located(result, rec, bin_geometry=bin_geometry)
         folder = Path(args.out).parent if out is not None else Path.cwd()
         data = located_bytes(result, folder=os.path.abspath(folder))
-        if out is not None:
-            outputs.stage(out, data)
-        outputs.commit()
+
+        def record(rec):
+            from ..recording.locate import log_located
+
+            log_located(result, rec, bin_geometry=bin_geometry)
+
+        finish_outputs(outputs, args, out=out, rrd=rrd, data=data, record=record)
     if to_stdout:
         sys.stdout.write(data.decode("utf-8"))
         sys.stdout.flush()
     if not args.quiet:
         say = sys.stderr if to_stdout else sys.stdout
         print_table(result, file=say)
-        if out is not None:
-            print(f"wrote {args.out}", file=say)
-        if args.rrd:
-            print(f"wrote {args.rrd}; look at it with: rerun {args.rrd}", file=say)
+        say_written(args, to_stdout=to_stdout, file=say)
     return 0
 
 

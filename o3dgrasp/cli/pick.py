@@ -9,8 +9,8 @@ import time
 from dataclasses import fields
 
 from ..results.picking import PickSettings
-from ._modelfree import add_model_free_options
-from ._options import add_viewer_options, xyz
+from ._modelfree import _log_picks, add_model_free_options
+from ._options import add_viewer_options, finish_outputs, say_written, xyz
 
 HELP = "choose, for the parts found in a filled bin, the grasps that are free right now"
 
@@ -295,27 +295,16 @@ def run(args: argparse.Namespace) -> int:
             "checks: %s",
             ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in result.timings_s.items()),
         )
-        if rrd is not None or args.spawn or args.connect:
-            from ..recording import log_picks, open_recording
-
-            with open_recording(outputs, rrd, spawn=args.spawn, connect=args.connect) as rec:
-                log_picks(result, rec)
         data = picks_bytes(result)
-        if out is not None:
-            outputs.stage(out, data)
-        outputs.commit()
+        finish_outputs(outputs, args, out=out, rrd=rrd, data=data,
+                       record=lambda rec: _log_picks(result, rec))  # fmt: skip
     if to_stdout:
         sys.stdout.write(data.decode("utf-8"))
         sys.stdout.flush()
     if not args.quiet:
         say = sys.stderr if to_stdout else sys.stdout
         print_summary(result, file=say)
-        if args.out and not to_stdout:
-            print(f"wrote {args.out}", file=say)
-        if args.poses_out:
-            print(f"wrote {args.poses_out}", file=say)
-        if args.rrd:
-            print(f"wrote {args.rrd}; look at it with: rerun {args.rrd}", file=say)
+        say_written(args, to_stdout=to_stdout, file=say, also=[args.poses_out] if args.poses_out else ())
     return 0
 
 

@@ -101,6 +101,8 @@ def model_free_to_dict(result: ModelFreeResult) -> dict:
             "id": item["id"],
             "area_mm2": rounded(region.area_mm2),
             "centroid": rounded(region.centroid_mm * scale),
+            "part": region.part,
+            "center_of_gravity": rounded(region.part_cog_mm * scale),
             "mass_kg": None if mass is None else rounded(mass),
             "bounded": region.bounded,
         }

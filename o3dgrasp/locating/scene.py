@@ -138,7 +138,7 @@ def read_scene(
     rays[valid] = view.directions(world[valid])
     cos = np.abs(np.einsum("ij,ij->i", np.nan_to_num(normals), rays))
     pixel_area = np.zeros(h * w)
-    pixel_area[valid] = _pixel_footprint(image, world[valid]) / np.maximum(cos[valid], 0.25)
+    pixel_area[valid] = pixel_footprint(image, world[valid]) / np.maximum(cos[valid], 0.25)
     up = np.asarray(settings.up, np.float64)
     up = up / np.linalg.norm(up)
     bin_mask = _bin_pixels(world, valid, bin_geometry)
@@ -177,7 +177,7 @@ def _pixel_points(image: RangeImage) -> tuple[np.ndarray, np.ndarray]:
     return out, rc
 
 
-def _pixel_footprint(image: RangeImage, points: np.ndarray) -> np.ndarray:
+def pixel_footprint(image: RangeImage, points: np.ndarray) -> np.ndarray:
     """The area a pixel covers at each point, facing the sensor, mm²."""
     px2 = image.pixel_mm**2
     if image.view.orthographic:
@@ -310,7 +310,7 @@ def plane_area(image: RangeImage, points: np.ndarray, normal: np.ndarray) -> flo
     view = image.view
     rays = view.directions(points)
     cos = np.maximum(np.abs(rays @ normal), 0.2)
-    return float((_pixel_footprint(image, points) / cos).sum())
+    return float((pixel_footprint(image, points) / cos).sum())
 
 
 def _grow(regions, labels, world, *, usable, shape, step_mm: float, image, raw, rounds: int = 3):

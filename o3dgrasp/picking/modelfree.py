@@ -2,9 +2,10 @@
 
 1. **Regions** (:mod:`.regions`): the scan's smooth regions, each with its area, centroid,
    whether it is bounded, and its mesh.
-2. **Mass**: a bounded region is a sheet of the given thickness and density with the
-   region's outline: ``area x thickness x density``, its centre of gravity the region's
-   centroid.  An unbounded region (or no ``thickness``) has an unknown mass.
+2. **Mass**: the regions joined at creases are one part (a bent sheet); a bounded part
+   is a sheet of the given thickness and density: ``area x thickness x density``, its
+   centre of gravity its regions' area centroid.  An unbounded part (or no
+   ``thickness``) has an unknown mass.
 3. **Grasps per region**, as ``grasp`` makes them on a part: the region's mesh is
    projected along its normal onto the image grid of ``pixel_size_mm`` (one view, the
    one facing the sensor), H_og, H_ow, H_cog and H_s are computed per gripper footprint
@@ -20,6 +21,7 @@ instances are the regions, and the regions themselves (:class:`ModelFreeResult`)
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -42,6 +44,12 @@ __all__ = ["ModelFreeSettings", "model_free_picks"]
 
 #: Every pad must lie on seen material of its region.
 SEEN_FRACTION = 1.0
+#: The peel safety a holding grasp needs (the pipeline's default ``min_safety``).
+PEEL_SAFETY = 2.0
+#: How far the true centre of gravity may lie from the estimate: a flat sheet's, mm, and a
+#: bent part's, as a share of its size.
+FLAT_COG_MARGIN_MM = 2.0
+BENT_COG_SHARE = 0.15
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,7 +94,9 @@ def model_free_picks(
         mass = _mass_kg(region, settings)
         # A region of unknown mass has no free grasp unless unknown holding is allowed.
         wanted = mass is not None or ps.allow_unknown_holds
-        made = _region_grasps(region, grippers, mass_kg=mass, settings=settings) if wanted else None
+        margin = _cog_margin_mm(region, found.regions)
+        made = (_region_grasps(region, grippers, mass_kg=mass, settings=settings, cog_margin_mm=margin)
+                if wanted else None)  # fmt: skip
         inst, hold = made if made is not None else _no_grasps(region, grippers)
         instances.append(inst)
         holding.append(hold)
@@ -105,15 +115,31 @@ def model_free_picks(
     return ModelFreeResult(pick, found.regions, tuple(masses), tuple(holding), timings)
 
 
+def _cog_margin_mm(region: SurfaceRegion, regions) -> float:
+    """How far the part's true centre of gravity may lie from the one estimated, mm: a
+    flat sheet's outline is seen whole (:data:`FLAT_COG_MARGIN_MM`); a bent part may have
+    walls or flanges out of sight (a channel's far wall), :data:`BENT_COG_SHARE` of its
+    size."""
+    mates = [r for r in regions if r.part == region.part]
+    if len(mates) < 2:
+        return FLAT_COG_MARGIN_MM
+    points = np.concatenate([r.vertices_mm @ r.world_from_region[:3, :3].T + r.world_from_region[:3, 3]
+                             for r in mates])  # fmt: skip
+    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    return max(FLAT_COG_MARGIN_MM, BENT_COG_SHARE * size)
+
+
 def _mass_kg(region: SurfaceRegion, settings: ModelFreeSettings) -> float | None:
-    """A bounded region's mass as a sheet: area x thickness x density (None: unknown)."""
+    """The mass of a bounded region's part as a sheet: its regions' area x thickness x
+    density (None: unknown)."""
     if settings.thickness_mm is None or not region.bounded:
         return None
-    volume_cm3 = region.area_mm2 * settings.thickness_mm / 1000.0
+    volume_cm3 = region.part_area_mm2 * settings.thickness_mm / 1000.0
     return volume_cm3 * settings.density_g_cm3 / 1000.0
 
 
-def _region_grasps(region: SurfaceRegion, grippers, *, mass_kg, settings: ModelFreeSettings):
+def _region_grasps(region: SurfaceRegion, grippers, *, mass_kg, settings: ModelFreeSettings,
+                   cog_margin_mm: float):  # fmt: skip
     """The region's grasps (``grasp``'s pipeline on its mesh) as a pick-check instance, and
     their holding force, safety factor and peel safety."""
     from ..part import make_part
@@ -123,6 +149,11 @@ def _region_grasps(region: SurfaceRegion, grippers, *, mass_kg, settings: ModelF
     part = make_part(
         region.vertices_mm, region.triangles, path=f"<{region.id}>", seen_from=np.array([0.0, 0.0, 1.0])
     )
+    # The centre of gravity is the part's (a bent sheet's regions together), in the
+    # region's frame.
+    frame = region.world_from_region
+    cog = (region.part_cog_mm - frame[:3, 3]) @ frame[:3, :3]
+    part = dataclasses.replace(part, center_of_gravity_mm=cog)
     run = Settings(
         pixel_size_mm=settings.pixel_size_mm, grid_mm=settings.grid_mm, view_axes="world",
         mass_kg=mass_kg, min_view_fraction=0.0,
@@ -145,22 +176,31 @@ def _region_grasps(region: SurfaceRegion, grippers, *, mass_kg, settings: ModelF
         pads = np.asarray(gr.pads_on, bool) if gr.pads_on else np.ones(used[k].pad_count, bool)
         on[row, : len(pads)] = pads | (not used[k].switchable)
     holds = np.array([-1 if gr.holds is None else int(gr.holds) for _, gr in grasps], np.int8)
+    which = np.array([k for k, _ in grasps], np.int64)
+    aimed = on_plane(np.stack([gr.object_from_tcp for _, gr in grasps]).astype(np.float64), which,
+                     region.vertices_mm, [_reach_mm(g) for g in used])  # fmt: skip
+    force = np.array([gr.holding_force_n for _, gr in grasps], np.float64)
+    safety = np.array([math.nan if gr.safety_factor is None else gr.safety_factor for _, gr in grasps])
+    peel = np.array([math.nan if gr.peel_safety is None else gr.peel_safety for _, gr in grasps])
+    # The centre of gravity is known to within cog_margin_mm: the peel safety is taken with
+    # the load that much farther from the pads.
+    d = np.linalg.norm(aimed[:, :2, 3] - cog[:2], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        peel = np.where(d > 0, peel * d / (d + cog_margin_mm), peel)
+    holds = np.where((holds == 1) & ~(peel >= PEEL_SAFETY), 0, holds).astype(np.int8)
     inst = InstanceGrasps(
         region.id,
         part,
         region.world_from_region,
         "",
         used,
-        np.array([k for k, _ in grasps], np.int64),
+        which,
         np.array([gr.rank for _, gr in grasps], np.int64),
         np.array([gr.score for _, gr in grasps], np.float64),
-        np.stack([gr.object_from_tcp for _, gr in grasps]).astype(np.float64),
+        aimed,
         on,
         holds,
     )
-    force = np.array([gr.holding_force_n for _, gr in grasps], np.float64)
-    safety = np.array([math.nan if gr.safety_factor is None else gr.safety_factor for _, gr in grasps])
-    peel = np.array([math.nan if gr.peel_safety is None else gr.peel_safety for _, gr in grasps])
     return inst, (force, safety, peel)
 
 
@@ -177,3 +217,52 @@ def _no_grasps(region: SurfaceRegion, grippers):
         np.zeros((0, max(g.pad_count for g in grippers)), bool), np.zeros(0, np.int8),
     )  # fmt: skip
     return inst, (none, none, none)
+
+
+def _reach_mm(gripper) -> float:
+    """The farthest pad point from the TCP, mm."""
+    from .volumes import pad_outline_points
+
+    return float(np.linalg.norm(pad_outline_points(gripper), axis=1).max())
+
+
+def on_plane(object_from_tcp: np.ndarray, which: np.ndarray, vertices_mm: np.ndarray,
+             reach_mm: list[float]) -> np.ndarray:  # fmt: skip
+    """The grasps (region frame, z the approach) aimed along the plane fitted under their
+    whole footprint: least squares ``z = a + b x + c y`` over the region's vertices within
+    the gripper's reach (``reach_mm[which[i]]``) of the TCP; the approach is minus that
+    plane's normal and the TCP moves onto the plane along the region's z; the gripper's x
+    axis keeps its direction in the plane.  (A pad a few degrees off the surface lifts a
+    cup array's outer cups, or a magnet's far end, out of compliance.)"""
+    from scipy.spatial import cKDTree
+
+    out = object_from_tcp.copy()
+    v = vertices_mm
+    tcp = out[:, :3, 3]
+    radius = np.asarray(reach_mm, np.float64)[which]
+    # The vertices under each footprint, flattened: indices and their grasp.
+    near = cKDTree(v[:, :2]).query_ball_point(tcp[:, :2], radius, return_sorted=False)
+    count = np.array([len(n) for n in near], np.int64)
+    index = np.concatenate([np.asarray(n, np.int64) for n in near]) if count.sum() else np.zeros(0, np.int64)
+    owner = np.repeat(np.arange(len(out)), count)
+    x, y, z = v[index, 0], v[index, 1], v[index, 2]
+    terms = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y, z, x * z, y * z], axis=1)
+    sums = np.zeros((len(out), 9))
+    np.add.at(sums, owner, terms)
+    one, sx, sy, sxx, sxy, syy, sz, sxz, syz = sums.T
+    ata = np.stack([np.stack([one, sx, sy], 1), np.stack([sx, sxx, sxy], 1), np.stack([sy, sxy, syy], 1)], 1)
+    atz = np.stack([sz, sxz, syz], axis=1)
+    ok = count >= 3
+    coef = np.zeros((len(out), 3))
+    if ok.any():
+        coef[ok] = np.linalg.solve(ata[ok] + 1e-9 * np.eye(3), atz[ok][:, :, None])[:, :, 0]
+    normal = np.stack([-coef[:, 1], -coef[:, 2], np.ones(len(out))], axis=1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    zz = -normal
+    xx = out[:, :3, 0] - np.einsum("ij,ij->i", out[:, :3, 0], zz)[:, None] * zz
+    xx /= np.linalg.norm(xx, axis=1, keepdims=True)
+    frame = np.stack([xx, np.cross(zz, xx), zz], axis=2)
+    height = coef[:, 0] + coef[:, 1] * tcp[:, 0] + coef[:, 2] * tcp[:, 1]
+    out[:, :3, :3] = np.where(ok[:, None, None], frame, out[:, :3, :3])
+    out[:, :3, 3] = np.where(ok[:, None], np.concatenate([tcp[:, :2], height[:, None]], axis=1), tcp)
+    return out

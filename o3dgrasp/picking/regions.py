@@ -6,7 +6,8 @@ floor and walls taken out, and the rest cut into connected smooth regions at dep
 steps (a sheet on another is at least one thickness higher; a rib is a step) and at
 creases.  Each region keeps:
 
-- its **area** on the surface (each pixel's footprint over the cosine of its tilt) and
+- its **area** on the surface (each pixel's footprint over the cosine between its ray and
+  the region's plane) and
   its **centroid**, the area-weighted mean of its pixels' points: the centre of gravity
   of a sheet of even thickness with that outline;
 - its **normal** (the least-squares plane's, towards the sensor) and a frame
@@ -45,8 +46,21 @@ UNDER_SHARE = 0.02
 #: The region takes in the pixels on its plane this many pixels around it before its
 #: border is judged.
 RIM_PX = 3
+#: A border pixel is closed when a step down or the bin is within this many pixels.
+CLOSE_PX = 2
 #: The mesh's heights are averaged over this many pixels square.
 SMOOTH_PX = 5
+#: Two regions are one bent part when they meet at a crease: their planes at least this
+#: far apart, degrees, ...
+JOIN_DEG = 10.0
+#: ... the line where the planes meet within this (and a pixel) of the pixels of each
+#: within JOIN_PX of the other (of JOIN_PERCENTILE % of them: a wall seen steeply shows
+#: its far side near the other region too), at least JOIN_MIN_PX of those each, and the
+#: two that far apart at the nearest, mm.
+JOIN_MM = 2.0
+JOIN_PERCENTILE = 10.0
+JOIN_PX = 3
+JOIN_MIN_PX = 8
 #: Regions smaller than this are not grasped, mm².
 MIN_AREA_MM2 = 150.0
 
@@ -82,23 +96,120 @@ def scan_regions(
     scene = read_scene(scan_mm, settings, bin_geometry)
     h, w = scene.shape
     towards_up = np.asarray(up, np.float64) / np.linalg.norm(up)
-    out = []
+    kept = []  # (pixels with the rim, centroid, normal, area)
+    meshes = []  # (world_from_region, vertices, triangles)
     for r in scene.regions:
         if r.area_mm2 < MIN_AREA_MM2:
             continue
         normal = _towards_sensor(scene, r.normal, r.centre_mm)
-        pixels, bounded = _grown(scene, r.pixels, r.centre_mm, normal, step_mm=step_mm)
-        pts = scene.points[pixels]
-        area = scene.pixel_area[pixels]
-        centroid = (pts * area[:, None]).sum(axis=0) / area.sum()
-        frame = _region_frame(centroid, normal, towards_up)
-        vertices, triangles = _height_field(pixels, pts, (h, w), frame)
-        if not len(triangles):
-            continue
-        ident = f"region_{len(out) + 1}"
-        out.append(SurfaceRegion(ident, pixels, float(area.sum()), centroid, normal, bounded,
-                                 frame, vertices, triangles))  # fmt: skip
+        grown = _with_rim(scene, r.pixels, r.centre_mm, normal, step_mm=step_mm)
+        for pixels in _pieces(grown, (h, w)):  # apart in the image: not one sheet
+            area = _on_plane_area(scene, scene.points[pixels], normal)
+            if area.sum() < MIN_AREA_MM2:
+                continue
+            centroid = (scene.points[pixels] * area[:, None]).sum(axis=0) / area.sum()
+            frame = _region_frame(centroid, normal, towards_up)
+            mesh = _height_field(pixels, scene.points[pixels], (h, w), frame)
+            if len(mesh[1]):  # not a thread of pixels
+                kept.append((pixels, centroid, normal, float(area.sum())))
+                meshes.append((frame, *mesh))
+    order = sorted(range(len(kept)), key=lambda k: (-kept[k][3], int(kept[k][0][0])))
+    kept, meshes = [kept[k] for k in order], [meshes[k] for k in order]
+    near = [_near(p, (h, w)) for p, _, _, _ in kept]
+    part = _parts(scene, kept, near)
+    out = []
+    for k, (pixels, centroid, normal, area) in enumerate(kept):
+        mates = [j for j in range(len(kept)) if part[j] == part[k]]
+        bounded = _part_bounded(scene, kept, near, mates, step_mm=step_mm)
+        total = sum(kept[j][3] for j in mates)
+        cog = sum(kept[j][1] * kept[j][3] for j in mates) / total
+        frame, vertices, triangles = meshes[k]
+        ident = f"region_{k + 1}"
+        out.append(SurfaceRegion(ident, pixels, area, centroid, normal, bounded, frame, vertices,
+                                 triangles, f"part_{part[k] + 1}", total, cog))  # fmt: skip
     return ScanRegions(scene.image, tuple(out), scene.bin_mask, scene.labels)
+
+
+def _pieces(pixels: np.ndarray, shape) -> list[np.ndarray]:
+    """*pixels* (flat) split into their 8-connected pieces, each ascending."""
+    import cv2
+
+    w = shape[1]
+    rows, cols = np.divmod(pixels, w)
+    r0, c0 = int(rows.min()), int(cols.min())
+    mask = np.zeros((int(rows.max()) - r0 + 1, int(cols.max()) - c0 + 1), np.uint8)
+    mask[rows - r0, cols - c0] = 1
+    count, labels = cv2.connectedComponents(mask, connectivity=8)
+    if count <= 2:
+        return [pixels]
+    which = labels[rows - r0, cols - c0]
+    return [pixels[which == k] for k in range(1, count)]
+
+
+def _near(pixels: np.ndarray, shape) -> np.ndarray:
+    """The pixels (flat, ascending) within :data:`JOIN_PX` of *pixels* (a square), them too."""
+    import cv2
+
+    h, w = shape
+    rows, cols = np.divmod(pixels, w)
+    pad = JOIN_PX + 1
+    r0, c0 = max(int(rows.min()) - pad, 0), max(int(cols.min()) - pad, 0)
+    r1, c1 = min(int(rows.max()) + pad + 1, h), min(int(cols.max()) + pad + 1, w)
+    mask = np.zeros((r1 - r0, c1 - c0), np.uint8)
+    mask[rows - r0, cols - c0] = 1
+    grown = cv2.dilate(mask, np.ones((2 * JOIN_PX + 1, 2 * JOIN_PX + 1), np.uint8))
+    rr, cc = np.nonzero(grown)
+    return (rr + r0) * w + (cc + c0)
+
+
+def _parts(scene, kept, near) -> np.ndarray:
+    """Which part each region belongs to (an index): regions meeting at a crease (their
+    planes at least :data:`JOIN_DEG` apart, their line of intersection near both where
+    they meet, and they touch: :data:`JOIN_MM`) are one part, a bent sheet."""
+    from scipy.spatial import cKDTree
+
+    n = len(kept)
+    parent = np.arange(n)
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    owner = np.full(scene.valid.size, -1, np.int64)
+    for k, (pixels, _, _, _) in enumerate(kept):
+        owner[pixels[owner[pixels] < 0]] = k
+    reach = JOIN_MM + scene.image.pixel_mm
+    for k in range(n):
+        around = np.unique(owner[near[k]])
+        for j in around[around > k]:
+            pk, ck, nk, _ = kept[k]
+            pj, cj, nj, _ = kept[j]
+            cross = np.cross(nk, nj)
+            if np.linalg.norm(cross) < np.sin(np.radians(JOIN_DEG)):
+                continue
+            u = cross / np.linalg.norm(cross)
+            p0 = np.linalg.solve(np.stack([nk, nj, u]), [nk @ ck, nj @ cj, u @ ck])
+            facing = [pk[np.isin(pk, near[j])], pj[np.isin(pj, near[k])]]
+            if min(len(f) for f in facing) < JOIN_MIN_PX:
+                continue
+            a, b = scene.points[facing[0]], scene.points[facing[1]]
+            off = [np.percentile(np.linalg.norm(np.cross(x - p0, u), axis=1), JOIN_PERCENTILE)
+                   for x in (a, b)]  # fmt: skip
+            if max(off) <= reach and cKDTree(b).query(a)[0].min() <= reach:
+                parent[root(j)] = root(k)
+    roots = np.array([root(i) for i in range(n)], np.int64)
+    return np.unique(roots, return_inverse=True)[1].ravel()
+
+
+def _on_plane_area(scene, points: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Each pixel's area on the region's plane: its footprint facing the sensor over the
+    cosine between the plane and its ray (the plane's normal, not the pixel's own: the
+    pixels of the rim tilt towards grazing)."""
+    from ..locating.scene import pixel_footprint
+
+    cos = np.maximum(np.abs(scene.view.directions(points) @ normal), 0.2)
+    return pixel_footprint(scene.image, points) / cos
 
 
 def _towards_sensor(scene, normal: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -161,38 +272,82 @@ def _smoothed(z: np.ndarray, rows, cols, shape) -> np.ndarray:
     return total[rows - r0, cols - c0] / count[rows - r0, cols - c0]
 
 
-def _grown(scene, pixels: np.ndarray, centroid, normal, *, step_mm: float):
-    """The region with the pixels within :data:`RIM_PX` of it on its plane (its rim, where
-    the pixels straddle an edge and their normals tilt, and single pixels inside it the
-    segmentation left out for their noise), and whether it is bounded: all but
-    :data:`OPEN_SHARE` of the pixels next to that (4-neighbours, and the image's edge) are
-    a step down or the bin, at most :data:`UNDER_SHARE` under a higher surface.  Returns
-    the pixels (flat, ascending) and the verdict."""
+def _window(scene, pixels: np.ndarray, pad: int):
+    """The image window around *pixels* grown by *pad*: its flat pixels (0 off the image),
+    which are on the image, and *pixels*' (row, column) in it."""
     h, w = scene.shape
     rows, cols = np.divmod(pixels, w)
-    pad = RIM_PX + 2
     r0, c0 = int(rows.min()) - pad, int(cols.min()) - pad
-    r1, c1 = int(rows.max()) + pad + 1, int(cols.max()) + pad + 1
-    rr, cc = np.mgrid[r0:r1, c0:c1]
+    rr, cc = np.mgrid[r0 : int(rows.max()) + pad + 1, c0 : int(cols.max()) + pad + 1]
     on_image = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-    flat = np.where(on_image, rr * w + cc, 0)
+    return np.where(on_image, rr * w + cc, 0), on_image, (rows - r0, cols - c0)
+
+
+def _classes(scene, flat, on_image, centroid, normal, *, step_mm: float):
+    """Per window pixel: on the region's plane (within a step), a step down or the bin, and
+    under a higher surface."""
     with np.errstate(invalid="ignore"):
         height = np.where(on_image, (scene.points[flat] - centroid) @ normal, np.nan)
         usable = on_image & scene.valid[flat] & ~scene.bin_mask[flat]
         level = usable & (np.abs(height) <= step_mm)
         closed = on_image & (scene.bin_mask[flat] | (usable & (height < -step_mm)))
         under = usable & (height > step_mm)
-    inside = np.zeros(rr.shape, bool)
-    inside[rows - r0, cols - c0] = True
+    return level, closed, under
+
+
+def _with_rim(scene, pixels: np.ndarray, centroid, normal, *, step_mm: float) -> np.ndarray:
+    """The region with the pixels within :data:`RIM_PX` of it on its plane (its rim, where
+    the pixels straddle an edge and their normals tilt, and single pixels inside it the
+    segmentation left out for their noise): flat, ascending."""
+    flat, on_image, (rows, cols) = _window(scene, pixels, RIM_PX + 2)
+    level, _, _ = _classes(scene, flat, on_image, centroid, normal, step_mm=step_mm)
+    inside = np.zeros(flat.shape, bool)
+    inside[rows, cols] = True
     for _ in range(RIM_PX):
         inside |= _next_to(inside) & level
-    ring = _next_to(inside) & ~inside
-    count = int(ring.sum())
-    bounded = bool(
-        int((ring & under).sum()) <= UNDER_SHARE * count
-        and int((ring & ~closed).sum()) <= OPEN_SHARE * count
-    )
-    return np.sort(flat[inside]), bounded
+    return np.sort(flat[inside])
+
+
+def _part_bounded(scene, kept, near, mates: list[int], *, step_mm: float) -> bool:
+    """Whether the part of regions *mates* is bounded: of the pixels next to its regions
+    (4-neighbours, and the image's edge; not those near another of its regions), all but
+    :data:`OPEN_SHARE` are a step down or the bin, and at most :data:`UNDER_SHARE` under
+    a higher surface."""
+    count = open_ = under_ = 0
+    for k in mates:
+        pixels, centroid, normal, _ = kept[k]
+        flat, on_image, (rows, cols) = _window(scene, pixels, 2 + CLOSE_PX)
+        _, closed, under = _classes(scene, flat, on_image, centroid, normal, step_mm=step_mm)
+        inside = np.zeros(flat.shape, bool)
+        inside[rows, cols] = True
+        ring = _next_to(inside) & ~inside
+        # A border pixel is closed when a step down or the bin is within CLOSE_PX of it
+        # (an edge pixel straddles the edge); a pixel higher than the region counts when
+        # a neighbour is higher too (one outlier is noise).
+        closed = _dilated(closed, CLOSE_PX)
+        under &= _count3(under) >= 2
+        for j in mates:
+            if j != k:
+                ring &= ~(np.isin(flat, near[j]) & on_image)
+        count += int(ring.sum())
+        open_ += int((ring & ~closed).sum())
+        under_ += int((ring & under).sum())
+    return bool(count) and under_ <= UNDER_SHARE * count and open_ <= OPEN_SHARE * count
+
+
+def _dilated(mask: np.ndarray, px: int) -> np.ndarray:
+    import cv2
+
+    kernel = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
+
+
+def _count3(mask: np.ndarray) -> np.ndarray:
+    """How many of each pixel's 3 x 3 neighbourhood (itself included) are in *mask*."""
+    import cv2
+
+    return cv2.boxFilter(mask.astype(np.uint8), cv2.CV_16U, (3, 3), normalize=False,
+                         borderType=cv2.BORDER_CONSTANT)  # fmt: skip
 
 
 def _next_to(mask: np.ndarray) -> np.ndarray:

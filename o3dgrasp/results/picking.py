@@ -291,6 +291,11 @@ class SurfaceRegion:
     world_from_region: np.ndarray
     vertices_mm: np.ndarray
     triangles: np.ndarray
+    part: str = ""
+    """The part it belongs to: the regions joined at creases (a bent sheet) share it."""
+    part_area_mm2: float = 0.0
+    part_cog_mm: np.ndarray | None = None
+    """The part's area and centre of gravity (its regions' area centroid, world, mm)."""
 
 
 @dataclass(frozen=True, slots=True)

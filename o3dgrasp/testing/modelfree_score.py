@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TrueScene", "holding_grasps", "judge", "precision_at", "true_scene"]
+__all__ = ["GRIPPERS", "TrueScene", "holding_grasps", "judge", "precision_at", "rules", "told", "true_scene"]
 
 GRAVITY = 9.80665
 SAFETY = 2.0
@@ -38,6 +38,43 @@ OUT_MM = 100.0
 COLUMN_BACK_MM = 150.0
 COLUMN_FRONT_MM = 1.5
 SPACING_MM = 20.0
+
+#: The benchmark's grippers (gripper files' text) by name: a Ø20 mm pad that seals only
+#: wholly covered, four Ø12 mm cups, a 40 x 20 mm magnet.
+GRIPPERS = {
+    "pad_20": """name = "pad_20"
+kind = "vacuum"
+compliance = 1.0
+vacuum_kpa = 60.0
+max_open_fraction = 0.0
+[[pads]]
+shape = "circle"
+diameter = 20.0
+x = 0.0
+y = 0.0
+""",
+    "cups_12": """name = "cups_12"
+kind = "vacuum"
+compliance = 1.0
+vacuum_kpa = 60.0
+max_open_fraction = 0.0
+"""
+    + "".join(
+        f'[[pads]]\nshape = "circle"\ndiameter = 12.0\nx = {x:g}\ny = {y:g}\n'
+        for x, y in ((-15, -15), (15, -15), (-15, 15), (15, 15))
+    ),
+    "magnet_40x20": """name = "magnet_40x20"
+kind = "magnetic"
+compliance = 0.5
+holding_n_per_cm2 = 12.0
+[[pads]]
+shape = "rect"
+width = 40.0
+height = 20.0
+x = 0.0
+y = 0.0
+""",
+}
 
 
 @dataclass(frozen=True)
@@ -49,6 +86,8 @@ class TrueScene:
     mass_kg: np.ndarray
     cog_mm: np.ndarray
     box: tuple[np.ndarray, np.ndarray]
+    sheet_mm2: np.ndarray | None = None
+    """Each part's sheet area: half its surface (the two sides of a thin sheet), mm²."""
 
 
 def true_scene(placed, box_lo, box_hi, *, density_g_cm3: float) -> TrueScene:
@@ -56,16 +95,27 @@ def true_scene(placed, box_lo, box_hi, *, density_g_cm3: float) -> TrueScene:
     import open3d as o3d
 
     rays = o3d.t.geometry.RaycastingScene()
-    masses, cogs = [], []
+    masses, cogs, sheets = [], [], []
     for p in placed:
         rot, shift = p.world_from_object[:3, :3], p.world_from_object[:3, 3]
         v = p.vertices_mm @ rot.T + shift
-        rays.add_triangles(v.astype(np.float32), np.asarray(p.triangles, np.uint32))
-        volume, centre = _solid(v, np.asarray(p.triangles))
+        t = np.asarray(p.triangles)
+        rays.add_triangles(v.astype(np.float32), t.astype(np.uint32))
+        volume, centre = _solid(v, t)
         masses.append(volume / 1000.0 * density_g_cm3 / 1000.0)
         cogs.append(centre)
+        sheets.append(0.25 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
     return TrueScene(rays, np.array(masses), np.array(cogs).reshape(-1, 3),
-                     (np.asarray(box_lo, float), np.asarray(box_hi, float)))  # fmt: skip
+                     (np.asarray(box_lo, float), np.asarray(box_hi, float)), np.array(sheets))  # fmt: skip
+
+
+def told(scene: TrueScene, *, thickness_mm: float, density_g_cm3: float) -> TrueScene:
+    """The scene with each part's mass as the command is told it: its sheet area x
+    *thickness_mm* x *density_g_cm3* (the denominator A of p@10 is counted at it)."""
+    import dataclasses
+
+    mass = scene.sheet_mm2 * thickness_mm / 1000.0 * density_g_cm3 / 1000.0
+    return dataclasses.replace(scene, mass_kg=mass)
 
 
 def _solid(v: np.ndarray, t: np.ndarray) -> tuple[float, np.ndarray]:
@@ -112,12 +162,18 @@ def _pad_area_mm2(pad) -> float:
 
 def judge(world_from_tcp: np.ndarray, gripper, scene: TrueScene) -> np.ndarray:
     """Per grasp ``(N,)``: whether it holds on the true scene (rules 1-4)."""
+    return np.all(rules(world_from_tcp, gripper, scene), axis=0)
+
+
+def rules(world_from_tcp: np.ndarray, gripper, scene: TrueScene) -> np.ndarray:
+    """Per rule (rigid, on one part, force, peel, column) and grasp, ``(5, N)``: whether
+    the grasp passes it."""
     import open3d as o3d
 
     m = np.asarray(world_from_tcp, np.float64).reshape(-1, 4, 4)
     n = len(m)
     if n == 0:
-        return np.zeros(0, bool)
+        return np.zeros((5, 0), bool)
     rot, tcp = m[:, :3, :3], m[:, :3, 3]
     rigid = (np.abs(rot @ rot.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2)) <= 1e-6) & (
         np.linalg.det(rot) > 0) & np.all(m[:, 3] == (0.0, 0.0, 0.0, 1.0), axis=1)  # fmt: skip
@@ -140,7 +196,7 @@ def judge(world_from_tcp: np.ndarray, gripper, scene: TrueScene) -> np.ndarray:
     index = np.where(on_part, part, 0)
     weight = scene.mass_kg[index] * GRAVITY
     area_m2 = sum(_pad_area_mm2(p) for p in gripper.pads) / 1e6
-    if gripper.kind == "magnetic":
+    if str(getattr(gripper.kind, "name", gripper.kind)) == "magnetic":
         force = gripper.holding_n_per_cm2 * area_m2 * 1e4
     else:
         force = gripper.vacuum_kpa * 1000.0 * area_m2
@@ -157,8 +213,8 @@ def judge(world_from_tcp: np.ndarray, gripper, scene: TrueScene) -> np.ndarray:
     reach = np.max(np.einsum("nkj,nj->nk", outline_w, towards), axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         peel = np.where(d > 1e-9, force * reach / (weight * d), np.inf)
-    holds = (force >= SAFETY * weight) & (peel >= SAFETY)
-    return rigid & on_part & holds & _column_free(rot, tcp, outline, scene)
+    return np.stack([rigid, on_part, force >= SAFETY * weight, peel >= SAFETY,
+                     _column_free(rot, tcp, outline, scene)])  # fmt: skip
 
 
 def _column_free(rot, tcp, outline: np.ndarray, scene: TrueScene) -> np.ndarray:
@@ -203,10 +259,11 @@ def spaced(tcp_mm: np.ndarray, count: int = 10, spacing_mm: float = SPACING_MM) 
     return np.array(kept, np.int64)
 
 
-def holding_grasps(gripper, scene: TrueScene, *, step_mm: float = 10.0) -> int:
-    """A: how many holding grasps 20 mm apart the true scene offers: straight-down grasps
-    on a grid of *step_mm* over the bin, at 0° and 90°, judged, then spaced greedily (at
-    most 10 are needed).  A grasp on a partly covered part's open side counts too."""
+def holding_grasps(gripper, scene: TrueScene, *, parts=None, step_mm: float = 10.0) -> int:
+    """A: how many holding grasps 20 mm apart the true scene offers on *parts* (indices;
+    None: all): on a grid of *step_mm* over the bin, where a ray down first meets one of
+    them, grasps along that surface's normal at 0°, 45°, 90° and 135°, judged, then spaced
+    greedily (at most 10 are needed)."""
     import open3d as o3d
 
     lo, hi = scene.box
@@ -219,15 +276,24 @@ def holding_grasps(gripper, scene: TrueScene, *, step_mm: float = 10.0) -> int:
     cast = scene.rays.cast_rays(o3d.core.Tensor(np.concatenate(
         [origins, np.tile([0.0, 0.0, -1.0], (len(xy), 1))], axis=1).astype(np.float32)))  # fmt: skip
     t = cast["t_hit"].numpy()
+    normal = cast["primitive_normals"].numpy().astype(np.float64)
     ok = np.isfinite(t)
-    z = top - t[ok]
+    if parts is not None:
+        ok &= np.isin(cast["geometry_ids"].numpy().astype(np.int64), np.asarray(parts, np.int64))
+    normal = normal[ok] * np.where(normal[ok, 2:3] < 0, -1.0, 1.0)  # towards the sensor
+    tcp = np.concatenate([xy[ok], (top - t[ok])[:, None]], axis=1)
+    z = -normal
+    helper = np.where(np.abs(z[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    x0 = helper - np.einsum("ij,ij->i", helper, z)[:, None] * z
+    x0 /= np.linalg.norm(x0, axis=1, keepdims=True)
+    y0 = np.cross(z, x0)
     out = []
-    for angle in (0.0, 90.0):
+    for angle in (0.0, 45.0, 90.0, 135.0):
         a = math.radians(angle)
-        rot = np.array([[math.cos(a), math.sin(a), 0.0], [math.sin(a), -math.cos(a), 0.0], [0, 0, -1.0]])
-        m = np.tile(np.eye(4), (int(ok.sum()), 1, 1))
-        m[:, :3, :3] = rot
-        m[:, :3, 3] = np.concatenate([xy[ok], z[:, None]], axis=1)
+        x = math.cos(a) * x0 + math.sin(a) * y0
+        m = np.tile(np.eye(4), (len(tcp), 1, 1))
+        m[:, :3, :3] = np.stack([x, np.cross(z, x), z], axis=2)
+        m[:, :3, 3] = tcp
         out.append(m[judge(m, gripper, scene)])
     good = np.concatenate(out)
     return len(spaced(good[:, :3, 3])) if len(good) else 0
