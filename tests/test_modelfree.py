@@ -84,6 +84,39 @@ def test_a_plate_partly_under_another_is_unbounded_and_offers_nothing(pad):
     assert by_height[0].id not in ids
 
 
+def test_a_bracket_seen_whole_is_one_part_with_both_faces(pad):
+    """An L-bracket lying as a tent (both flanges facing the sensor, the bend on top): its
+    two regions meet at the crease and are one bounded part, weighed with both faces'
+    area (times the bent-part factor) at their joint centroid, the true one within 3 mm."""
+    from scipy.spatial.transform import Rotation
+
+    from o3dgrasp.picking.modelfree import BENT_MASS_FACTOR
+
+    v, t = parts.l_bracket(base_mm=80.0, flange_mm=80.0, length_mm=150.0)
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_euler("y", 135, degrees=True).as_matrix()
+    w = v @ m[:3, :3].T
+    m[:3, 3] = (225.0, 165.0, 0.0) - np.array([w[:, 0].mean(), w[:, 1].mean(), w[:, 2].min()])
+    placed = [PlacedPart("a", "l", v, t, m)]
+    _, result = _run(placed, [pad], thickness_mm=3.0)
+    assert len(result.regions) == 2
+    a, b = result.regions
+    assert a.part == b.part and a.bounded and b.bounded
+    assert a.part_area_mm2 == pytest.approx(2 * 80.0 * 150.0, rel=0.05)
+    assert result.mass_kg[0] == pytest.approx(BENT_MASS_FACTOR * a.part_area_mm2 * 3.0 * 7.85e-6)
+    truth = judge.true_scene(placed, *BIN, density_g_cm3=7.85)
+    assert np.linalg.norm(a.part_cog_mm - truth.cog_mm[0]) < 3.0
+
+
+def test_a_plate_held_up_by_nothing_seen_is_unbounded(pad):
+    """A plate 30 mm above the floor with nothing under its edges (as a bracket's upper
+    flange on a web seen edge-on): what holds it is out of sight, so its mass is unknown."""
+    _, result = _run([_plate("a", at=(225.0, 165.0, 30.0))], [pad])
+    top = result.regions[0]  # the largest; the edges seen in perspective are regions too
+    assert top.area_mm2 == pytest.approx(120.0 * 80.0, rel=0.05) and not top.bounded
+    assert result.pick.order == ()
+
+
 def test_no_pad_on_a_plate_too_heavy_for_it(pad):
     # 40 mm of steel: about 30 kg on a 120 x 80 mm plate; a 20 mm pad pulls 19 N
     _, result = _run([_plate("a")], [pad], thickness_mm=40.0)

@@ -12,6 +12,9 @@ which frame, quaternion order, units) are in docs/formats.md, "Exports".
 - ``csv`` (:mod:`.csv_table`): one row per grasp, with the rotation as a robot
   controller wants it (:data:`ROTATIONS`).
 
+:mod:`.suctionnet` is the one export of a picks document (``o3dgrasp pick --out``): its
+free grasps in pick order as SuctionNet-1Billion's rows.
+
 Nothing heavy is imported here: the CLI reads :data:`FORMATS` for ``--help``.
 """
 

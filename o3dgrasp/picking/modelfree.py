@@ -50,6 +50,9 @@ PEEL_SAFETY = 2.0
 #: bent part's, as a share of its size.
 FLAT_COG_MARGIN_MM = 2.0
 BENT_COG_SHARE = 0.15
+#: A bent part's flanges may be out of sight (one under the part, a wall seen edge-on): its
+#: mass is taken as this many times its seen area's.
+BENT_MASS_FACTOR = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,10 +134,12 @@ def _cog_margin_mm(region: SurfaceRegion, regions) -> float:
 
 def _mass_kg(region: SurfaceRegion, settings: ModelFreeSettings) -> float | None:
     """The mass of a bounded region's part as a sheet: its regions' area x thickness x
-    density (None: unknown)."""
+    density, times :data:`BENT_MASS_FACTOR` for a bent part (None: unknown)."""
     if settings.thickness_mm is None or not region.bounded:
         return None
     volume_cm3 = region.part_area_mm2 * settings.thickness_mm / 1000.0
+    if region.part_area_mm2 > region.area_mm2:  # a bent part: flanges may be out of sight
+        volume_cm3 *= BENT_MASS_FACTOR
     return volume_cm3 * settings.density_g_cm3 / 1000.0
 
 

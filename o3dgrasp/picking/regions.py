@@ -46,6 +46,10 @@ UNDER_SHARE = 0.02
 #: The region takes in the pixels on its plane this many pixels around it before its
 #: border is judged.
 RIM_PX = 3
+#: A bounded part rests on something: the drop beyond its border is at most this (at
+#: this percentile of its border's drops), mm.
+SUPPORT_MM = 10.0
+SUPPORT_PERCENTILE = 2.0
 #: A border pixel is closed when a step down or the bin is within this many pixels.
 CLOSE_PX = 2
 #: The mesh's heights are averaged over this many pixels square.
@@ -311,13 +315,16 @@ def _with_rim(scene, pixels: np.ndarray, centroid, normal, *, step_mm: float) ->
 def _part_bounded(scene, kept, near, mates: list[int], *, step_mm: float) -> bool:
     """Whether the part of regions *mates* is bounded: of the pixels next to its regions
     (4-neighbours, and the image's edge; not those near another of its regions), all but
-    :data:`OPEN_SHARE` are a step down or the bin, and at most :data:`UNDER_SHARE` under
-    a higher surface."""
+    :data:`OPEN_SHARE` are a step down or the bin, at most :data:`UNDER_SHARE` under a
+    higher surface, and it rests on something (:data:`SUPPORT_MM`)."""
     count = open_ = under_ = 0
+    drops = []
     for k in mates:
         pixels, centroid, normal, _ = kept[k]
         flat, on_image, (rows, cols) = _window(scene, pixels, 2 + CLOSE_PX)
         _, closed, under = _classes(scene, flat, on_image, centroid, normal, step_mm=step_mm)
+        with np.errstate(invalid="ignore"):
+            below = np.where(on_image & scene.valid[flat], (centroid - scene.points[flat]) @ normal, np.nan)
         inside = np.zeros(flat.shape, bool)
         inside[rows, cols] = True
         ring = _next_to(inside) & ~inside
@@ -332,7 +339,14 @@ def _part_bounded(scene, kept, near, mates: list[int], *, step_mm: float) -> boo
         count += int(ring.sum())
         open_ += int((ring & ~closed).sum())
         under_ += int((ring & under).sum())
-    return bool(count) and under_ <= UNDER_SHARE * count and open_ <= OPEN_SHARE * count
+        beyond = _dilated(ring, CLOSE_PX) & ~inside
+        drops.append(below[beyond & np.isfinite(below) & (below > step_mm)])
+    drops = np.concatenate(drops)
+    # A sheet rests on something: somewhere along its border what lies beyond is near
+    # below it.  A sheet whose every border drops far is held by what the sensor does not
+    # see (a bracket's upper flange on its web, a channel's web on its walls hanging down).
+    resting = len(drops) > 0 and float(np.percentile(drops, SUPPORT_PERCENTILE)) <= SUPPORT_MM
+    return bool(count) and resting and under_ <= UNDER_SHARE * count and open_ <= OPEN_SHARE * count
 
 
 def _dilated(mask: np.ndarray, px: int) -> np.ndarray:
