@@ -154,10 +154,12 @@ def print_model_free_summary(result, settings, *, file=None) -> None:
     if settings.thickness_mm is None:
         say("mass: unknown (no --thickness): no grasp is free unless --allow-unknown-holds")
     else:
-        say(f"mass: a bounded region is a sheet {settings.thickness_mm:g} mm thick of "
-            f"{settings.density_g_cm3:g} g/cm³")  # fmt: skip
+        say(f"mass: a bounded part is a sheet {settings.thickness_mm:g} mm thick of "
+            f"{settings.density_g_cm3:g} g/cm³ (a bent one, regions joined at creases, twice its "
+            "seen area)")  # fmt: skip
     bounded = sum(r.bounded for r in result.regions)
-    say(f"regions: {len(result.regions)} ({bounded} bounded)")
+    parts = len({r.part for r in result.regions})
+    say(f"regions: {len(result.regions)} in {parts} parts ({bounded} regions of bounded parts)")
     picked = {i: n + 1 for n, i in enumerate(pick.order)}
     rows = [*pick.order, *(i for i in range(len(scene.instances)) if i not in picked)]
     width = max([9, *(len(i.id) for i in scene.instances)])
