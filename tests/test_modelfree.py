@@ -232,3 +232,28 @@ def test_cli_needs_a_bin_and_no_poses(scan_file):
     r = run_cli("pick", "--scene", str(scan_file / "scan.npy"), "--poses", "x.json",
                 "--thickness", "2")  # fmt: skip
     assert r.returncode == 2 and "`--thickness` is an option of --model-free" in r.stderr
+
+
+def test_on_plane_matches_a_per_grasp_least_squares_fit():
+    """The vectorised footprint plane fit against numpy's lstsq, grasp by grasp, on a
+    random noisy tilted surface: the same approach and TCP."""
+    from o3dgrasp.picking.modelfree import on_plane
+
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(-60.0, 60.0, (4000, 2))
+    z = 0.08 * xy[:, 0] - 0.05 * xy[:, 1] + 0.002 * xy[:, 0] * xy[:, 1] + rng.normal(0, 0.1, 4000)
+    v = np.column_stack([xy, z])
+    poses = np.tile(np.diag([1.0, -1.0, -1.0, 1.0]), (25, 1, 1))
+    poses[:, :2, 3] = rng.uniform(-40.0, 40.0, (25, 2))
+    which = rng.integers(0, 2, 25)
+    reach = [10.0, 22.0]
+    out = on_plane(poses, which, v, reach)
+    for k in range(25):
+        near = np.linalg.norm(v[:, :2] - poses[k, :2, 3], axis=1) <= reach[which[k]]
+        a = np.column_stack([np.ones(near.sum()), v[near, 0], v[near, 1]])
+        c, *_ = np.linalg.lstsq(a, v[near, 2], rcond=None)
+        n = np.array([-c[1], -c[2], 1.0]) / np.linalg.norm([-c[1], -c[2], 1.0])
+        assert np.allclose(out[k, :3, 2], -n, atol=1e-9)
+        assert out[k, 2, 3] == pytest.approx(c[0] + c[1] * poses[k, 0, 3] + c[2] * poses[k, 1, 3], abs=1e-9)
+        r = out[k, :3, :3]
+        assert np.allclose(r.T @ r, np.eye(3), atol=1e-12) and np.linalg.det(r) > 0

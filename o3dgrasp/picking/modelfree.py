@@ -1,22 +1,26 @@
 """Model-free picking (``pick --model-free``): grasps on the bin's scan itself, no CAD.
 
-1. **Regions** (:mod:`.regions`): the scan's smooth regions, each with its area, centroid,
-   whether it is bounded, and its mesh.
-2. **Mass**: the regions joined at creases are one part (a bent sheet); a bounded part
-   is a sheet of the given thickness and density: ``area x thickness x density``, its
-   centre of gravity its regions' area centroid.  An unbounded part (or no
-   ``thickness``) has an unknown mass.
+1. **Regions and parts** (:mod:`.regions`): the scan's smooth regions with their area,
+   centroid and mesh; regions joined at creases are one part (a bent sheet); whether a
+   part is bounded (its border a seen step down or the bin, resting on something).
+2. **Mass**: a bounded part is a sheet of the given thickness and density, ``area x
+   thickness x density`` (times :data:`BENT_MASS_FACTOR` for a bent part, whose flanges
+   may be partly out of sight), its centre of gravity its regions' area centroid.  An
+   unbounded part (or no ``thickness``) has an unknown mass.
 3. **Grasps per region**, as ``grasp`` makes them on a part: the region's mesh is
    projected along its normal onto the image grid of ``pixel_size_mm`` (one view, the
    one facing the sensor), H_og, H_ow, H_cog and H_s are computed per gripper footprint
    and angle step and fused (eq. 4), the best per cell kept, and the grasps ranked with
-   their holding (:func:`o3dgrasp.pipeline.generate_grasps`).
+   their holding (:func:`o3dgrasp.pipeline.generate_grasps`).  Each grasp is then aimed
+   along the plane fitted under its whole footprint (:func:`on_plane`), and its peel
+   safety taken with the load farther from the pads by the centre of gravity's
+   uncertainty (:func:`_cog_margin_mm`).
 4. **Free** (:func:`o3dgrasp.picking.checks.check_picks`, the regions as its instances):
    tilt, covered (every pad's footprint on the region's seen surface: ``min_seen_fraction``
    1), collision (the gripper's swept column against the scan and the bin), holds.
 
-World frame, mm.  The result is a :class:`~o3dgrasp.results.picking.PickResult` whose
-instances are the regions, and the regions themselves (:class:`ModelFreeResult`).
+World frame, mm.  The result (:class:`~o3dgrasp.results.picking.ModelFreeResult`) holds
+the pick check, whose instances are the regions, the regions and their masses.
 """
 
 from __future__ import annotations
@@ -96,10 +100,11 @@ def model_free_picks(
     for region in found.regions:
         mass = _mass_kg(region, settings)
         # A region of unknown mass has no free grasp unless unknown holding is allowed.
-        wanted = mass is not None or ps.allow_unknown_holds
-        margin = _cog_margin_mm(region, found.regions)
-        made = (_region_grasps(region, grippers, mass_kg=mass, settings=settings, cog_margin_mm=margin)
-                if wanted else None)  # fmt: skip
+        made = None
+        if mass is not None or ps.allow_unknown_holds:
+            margin = _cog_margin_mm(region, found.regions)
+            made = _region_grasps(region, grippers, mass_kg=mass, settings=settings,
+                                  cog_margin_mm=margin)  # fmt: skip
         inst, hold = made if made is not None else _no_grasps(region, grippers)
         instances.append(inst)
         holding.append(hold)
