@@ -201,6 +201,11 @@ def test_cli_writes_the_picks_document_with_the_region_keys(scan_file):
     from o3dgrasp.document import read_picks
 
     assert read_picks(out).order == ("region_1",)
+    again = scan_file / "again.json"
+    r = run_cli("pick", "--scene", str(scan_file / "scan.npy"), "--model-free", "-g",
+                str(scan_file / "pad_20.toml"), "--bin", "0,0,0,450,330,150", "--sensor",
+                "225,165,1000", "--thickness", "2", "--out", str(again), "--quiet")  # fmt: skip
+    assert r.returncode == 0 and again.read_bytes() == out.read_bytes()  # deterministic
 
 
 @pytest.mark.parametrize(
