@@ -94,10 +94,7 @@ class ScanScene:
         r0, r1, c0, c1 = bounds
         w = self.shape[1]
         rows = np.arange(r0, r1)
-        first = self.pixel_start[rows * w + c0]
-        count = self.pixel_start[rows * w + c1] - first
-        offsets = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-        return np.sort(self.point_order[np.repeat(first, count) + offsets])
+        return _gathered(self.point_order, self.pixel_start[rows * w + c0], self.pixel_start[rows * w + c1])
 
     def outside(self, points_mm: np.ndarray, margin_mm: float) -> np.ndarray:
         """Which points lie in the bin's solid (below its floor, beyond a box's walls below
@@ -121,6 +118,13 @@ class ScanScene:
     @property
     def shape(self) -> tuple[int, int]:
         return self.image.shape
+
+
+def _gathered(order: np.ndarray, first: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """The entries ``order[first[i]:end[i]]`` of every range, together and ascending."""
+    count = end - first
+    offsets = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    return np.sort(order[np.repeat(first, count) + offsets])
 
 
 def read_scene(
@@ -148,9 +152,11 @@ def read_scene(
     labels = _segment(world.reshape(h, w, 3), normals.reshape(h, w, 3), valid & ~bin_mask,
                       step_mm=settings.step_mm, slack_mm=slack.reshape(h, w))  # fmt: skip
     point_pixel, _, _ = image.lookup(points_mm)
+    order = np.argsort(point_pixel, kind="stable")
+    start = np.searchsorted(point_pixel[order], np.arange(h * w + 1))
     regions = _regions(labels, world, pixel_area)
     regions = _grow(regions, labels, world, usable=valid & ~bin_mask, shape=(h, w), step_mm=settings.step_mm,
-                    image=image, raw=(points_mm, point_pixel))  # fmt: skip
+                    image=image, raw=(points_mm, point_pixel, order, start))  # fmt: skip
     floor_plane = None
     if bin_geometry is None:
         floor = _floor_region(regions, up, float(np.nanmin(world @ up)) if valid.any() else 0.0)
@@ -162,8 +168,6 @@ def read_scene(
             regions = regions[:floor] + regions[floor + 1 :]
     box = bin_geometry.box_mm if bin_geometry is not None else None
     on_parts = np.flatnonzero(valid & ~bin_mask & np.isfinite(normals[:, 0]))
-    order = np.argsort(point_pixel, kind="stable")
-    start = np.searchsorted(point_pixel[order], np.arange(h * w + 1))
     return ScanScene(image, world, normals, valid, bin_mask, labels, pixel_area, tuple(regions),
                      points_mm, point_pixel, floor_plane, box,
                      (world[on_parts], normals[on_parts]), order, start)  # fmt: skip
@@ -344,19 +348,22 @@ def _grow(regions, labels, world, *, usable, shape, step_mm: float, image, raw, 
         if not grown:
             break
     flat = labels
-    points, point_pixel = raw
+    points, point_pixel, point_order, pixel_start = raw
+    by_pixel = (point_order, pixel_start)
     owner = np.full(len(flat) + 1, -1, np.int64)
     owner[:-1] = flat
     by_region = owner[point_pixel]  # point_pixel -1 -> the sentinel
     order = np.argsort(by_region, kind="stable")
     starts = np.searchsorted(by_region[order], np.arange(len(regions) + 1))
+    pixel_order = np.argsort(flat, kind="stable")
+    pixel_starts = np.searchsorted(flat[pixel_order], np.arange(len(regions) + 1))
     out = []
     for k, r in enumerate(regions):
-        pix = np.flatnonzero(flat == k)
+        pix = pixel_order[pixel_starts[k] : pixel_starts[k + 1]]
         plane = refit_plane(points[order[starts[k] : starts[k + 1]]],
                             *fit_plane(world[pix])[:2], step_mm=step_mm)  # fmt: skip
         out += _split(pix, plane, shape, world, image=image, points=points,
-                      point_pixel=point_pixel, step_mm=step_mm)  # fmt: skip
+                      by_pixel=by_pixel, step_mm=step_mm)  # fmt: skip
     out.sort(key=lambda r: -r.area_mm2)
     return [r for r in out if r.area_mm2 >= MIN_REGION_MM2]
 
@@ -367,12 +374,12 @@ def _slack(image, points, normal) -> np.ndarray:
     return 0.5 * image.pixel_mm * np.sqrt(np.clip(1.0 - cos * cos, 0.0, 1.0))
 
 
-def fit_plane_raw(points, point_pixel, pixels, *, centre, normal, step_mm: float):
-    """The plane of the scan's own points in *pixels*, near a first plane."""
-    mine = np.zeros(int(point_pixel.max(initial=-1)) + 2, bool)
-    mine[pixels] = True
-    sel = (point_pixel >= 0) & mine[np.clip(point_pixel, 0, len(mine) - 1)]
-    return refit_plane(points[sel], centre, normal, step_mm=step_mm)
+def fit_plane_raw(points, by_pixel, pixels, *, centre, normal, step_mm: float):
+    """The plane of the scan's own points in *pixels* (*by_pixel*: the points' indices
+    ordered by pixel, and where each pixel's start), near a first plane."""
+    order, start = by_pixel
+    return refit_plane(points[_gathered(order, start[pixels], start[pixels + 1])], centre, normal,
+                       step_mm=step_mm)  # fmt: skip
 
 
 #: How many times a region is split: a piece split off is split again while it holds a
@@ -380,7 +387,7 @@ def fit_plane_raw(points, point_pixel, pixels, *, centre, normal, step_mm: float
 MAX_SPLITS = 4
 
 
-def _split(pixels, plane, shape, world, *, image, points, point_pixel, step_mm: float,
+def _split(pixels, plane, shape, world, *, image, points, by_pixel, step_mm: float,
            depth: int = 0) -> list[Region]:  # fmt: skip
     """*pixels* with their *plane* as regions: the pixels off it by more than half a step
     (a sheet on this one, joined where both sides' normals straddle the step) are split
@@ -395,21 +402,28 @@ def _split(pixels, plane, shape, world, *, image, points, point_pixel, step_mm: 
         return [Region(pixels, centre, normal, rms, plane_area(image, world[pixels], normal))]
     out = []
     if len(on) >= 3:
-        centre, normal, rms = fit_plane_raw(points, point_pixel, on, centre=centre, normal=normal, step_mm=step_mm)
+        centre, normal, rms = fit_plane_raw(points, by_pixel, on, centre=centre, normal=normal, step_mm=step_mm)
         out.append(Region(on, centre, normal, rms, plane_area(image, world[on], normal)))
-    h, w = shape
-    mask = np.zeros(h * w, bool)
-    mask[pixels[off]] = True
-    lab, count = ndimage.label(mask.reshape(h, w), structure=np.ones((3, 3)))
-    lab = lab.ravel()
-    for k in range(1, count + 1):
-        piece = np.flatnonzero(lab == k)
+    # The pieces off the plane, 8-connected, labelled in the region's box (raster order).
+    w = shape[1]
+    rows, cols = np.divmod(pixels[off], w)
+    r0, c0 = int(rows.min()), int(cols.min())
+    mask = np.zeros((int(rows.max()) - r0 + 1, int(cols.max()) - c0 + 1), bool)
+    mask[rows - r0, cols - c0] = True
+    lab, count = ndimage.label(mask, structure=np.ones((3, 3)))
+    pr, pc = np.nonzero(lab)
+    which = lab[pr, pc]
+    flat = (pr + r0) * w + (pc + c0)
+    by = np.argsort(which, kind="stable")
+    bounds = np.searchsorted(which[by], np.arange(1, count + 2))
+    for k in range(count):
+        piece = flat[by[bounds[k] : bounds[k + 1]]]
         if len(piece) < 3:
             continue
         first = fit_plane(world[piece])
-        piece_plane = fit_plane_raw(points, point_pixel, piece, centre=first[0], normal=first[1], step_mm=step_mm)
+        piece_plane = fit_plane_raw(points, by_pixel, piece, centre=first[0], normal=first[1], step_mm=step_mm)
         out += _split(piece, piece_plane, shape, world, image=image, points=points,
-                      point_pixel=point_pixel, step_mm=step_mm, depth=depth + 1)  # fmt: skip
+                      by_pixel=by_pixel, step_mm=step_mm, depth=depth + 1)  # fmt: skip
     return out
 
 
