@@ -152,13 +152,10 @@ def _region_grasps(region: SurfaceRegion, grippers, *, mass_kg, settings: ModelF
                    cog_margin_mm: float):  # fmt: skip
     """The region's grasps (``grasp``'s pipeline on its mesh) as a pick-check instance, and
     their holding force, safety factor and peel safety."""
-    from ..part import make_part
     from ..pipeline import generate_grasps
     from ..settings import Settings
 
-    part = make_part(
-        region.vertices_mm, region.triangles, path=f"<{region.id}>", seen_from=np.array([0.0, 0.0, 1.0])
-    )
+    part = _region_part(region)
     # The centre of gravity is the part's (a bent sheet's regions together), in the
     # region's frame.
     frame = region.world_from_region
@@ -214,12 +211,20 @@ def _region_grasps(region: SurfaceRegion, grippers, *, mass_kg, settings: ModelF
     return inst, (force, safety, peel)
 
 
+def _region_part(region: SurfaceRegion):
+    """The region's mesh as a one-sided scan part (its frame; seen from +z).  It is built
+    from distinct pixels' points, two triangles per 2 x 2 block: no duplicate vertex and
+    no degenerate triangle for :func:`o3dgrasp.part.make_part` to remove."""
+    from ..part import Part, mesh_properties
+
+    closed, volume, area, cog = mesh_properties(region.vertices_mm, region.triangles, closed=False)
+    return Part(f"<{region.id}>", "mm", region.vertices_mm, region.triangles, closed, volume, area,
+                cog, np.array([0.0, 0.0, 1.0]))  # fmt: skip
+
+
 def _no_grasps(region: SurfaceRegion, grippers):
     """A region without grasps, as a pick-check instance."""
-    from ..part import make_part
-
-    part = make_part(region.vertices_mm, region.triangles, path=f"<{region.id}>",
-                     seen_from=np.array([0.0, 0.0, 1.0]))  # fmt: skip
+    part = _region_part(region)
     none = np.zeros(0)
     inst = InstanceGrasps(
         region.id, part, region.world_from_region, "", tuple(grippers),
