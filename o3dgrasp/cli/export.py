@@ -9,7 +9,7 @@ import sys
 from ..errors import InvalidInputError
 from ..exports import FORMATS, METRE_FORMATS, ROS_FORMATS, ROS_VERSIONS, ROTATIONS, UNITS
 
-HELP = "write the grasps of a grasps JSON as ROS, MoveIt, GraspGen or CSV"
+HELP = "write the grasps of a grasps JSON as ROS, MoveIt, GraspGen or CSV (a picks JSON as SuctionNet)"
 
 _log = logging.getLogger(__name__)
 #: The format that reads a picks document (``pick --out``), not a grasps document.
@@ -24,7 +24,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "Read the JSON that 'o3dgrasp grasp --out' wrote and write one gripper's grasps, "
             "in rank order, for robot software: a ROS geometry_msgs/PoseArray of the TCP "
             "poses (YAML), MoveIt moveit_msgs/Grasp messages posed at the flange (YAML), "
-            "NVIDIA GraspGen's suction-grasp JSON, or a CSV table. Conventions: "
+            "NVIDIA GraspGen's suction-grasp JSON, or a CSV table; or the free grasps of a "
+            "picks JSON ('o3dgrasp pick --out') as SuctionNet-1Billion's rows. Conventions: "
             "docs/formats.md, Exports."
         ),
         epilog=(
