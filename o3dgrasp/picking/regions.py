@@ -4,26 +4,29 @@ The scan is binned into the sensor's range image and split as ``locate`` splits 
 (:func:`o3dgrasp.locating.scene.read_scene`): per-pixel points and normals, the bin's
 floor and walls taken out, and the rest cut into connected smooth regions at depth
 steps (a sheet on another is at least one thickness higher; a rib is a step) and at
-creases.  Each region keeps:
+creases.  Each region takes in its rim (the pixels within :data:`RIM_PX` on its plane)
+and is cut into its connected pieces.  Each keeps:
 
 - its **area** on the surface (each pixel's footprint over the cosine between its ray and
-  the region's plane) and
-  its **centroid**, the area-weighted mean of its pixels' points: the centre of gravity
-  of a sheet of even thickness with that outline;
+  the region's plane) and its **centroid**, the area-weighted mean of its pixels'
+  points;
 - its **normal** (the least-squares plane's, towards the sensor) and a frame
   ``world_from_region`` (origin at the centroid, z along the normal);
-- whether it is **bounded**: every pixel just outside it (4-neighbours) is a step down
-  (to what lies below, through a hole) or the bin, up to :data:`OPEN_SHARE` of them (a
-  few pixels of noise).  A border under a higher surface (the part goes on under
-  another), at the same height (a bend, a neighbour touching it), into pixels with no
-  data (a wall seen edge-on, a shadow) or off the image leaves the part's extent, and so
-  its mass, unknown;
+- its **part**: regions that meet at a crease are one bent sheet (:func:`_parts`), with
+  their area together and their joint area centroid as its centre of gravity;
+- whether that part is **bounded** (:func:`_part_bounded`): the pixels just outside it
+  are a step down (to what lies below, through a hole) or the bin, bar a few, and it
+  rests on something near below its border.  A border under a higher surface (the part
+  goes on under another), at the same height (a neighbour touching it), into pixels
+  with no data (a wall seen edge-on) or off the image leaves its extent, and so its
+  mass, unknown; so does a sheet whose every border drops far (held by what the sensor
+  does not see: a bracket's flange on its web);
 - its **mesh**: its pixels' points as a height field (two triangles per 2 x 2 block of
-  its pixels), in the region's frame, the surface the grasps are computed on.
+  its pixels, the heights averaged over :data:`SMOOTH_PX` pixels), in the region's
+  frame, the surface the grasps are computed on.
 
-What the sensor cannot see is not known: a flange hanging straight down under a region
-(a channel upside down) looks like a step down, and the region is then taken for a flat
-sheet lighter than the part (docs/picking.md, "Model-free picking", limits).
+What the sensor cannot see is not weighed (docs/picking.md, "Model-free picking",
+limits).
 """
 
 from __future__ import annotations
