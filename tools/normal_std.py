@@ -40,6 +40,7 @@ def normal_std_grasps(scan_mm: np.ndarray, gripper, *, sensor_mm, box) -> np.nda
     import open3d as o3d
 
     from o3dgrasp.picking.sensor import RangeImage, SensorView
+    from o3dgrasp.testing.modelfree_score import spaced
 
     view = SensorView.make(scan_mm, up=(0.0, 0.0, 1.0), sensor_mm=sensor_mm)
     image = RangeImage.build(scan_mm, view)
@@ -85,12 +86,7 @@ def normal_std_grasps(scan_mm: np.ndarray, gripper, *, sensor_mm, box) -> np.nda
     index[rc[:, 0], rc[:, 1]] = np.arange(len(rc))
     at = index[r, c]
     tcp, normal = points[at], normals[at]
-    chosen: list[int] = []
-    for i in range(len(tcp)):  # non-maximum suppression, greedy in score order
-        if len(chosen) >= TOP:
-            break
-        if not chosen or np.linalg.norm(tcp[chosen] - tcp[i], axis=1).min() >= NMS_MM:
-            chosen.append(i)
+    chosen = spaced(tcp, TOP, NMS_MM)  # non-maximum suppression, greedy in score order
     tcp, normal = tcp[chosen], normal[chosen]
     z = -normal
     x = np.array([1.0, 0.0, 0.0]) - z[:, :1] * z

@@ -83,7 +83,7 @@ def run_model_free(args: argparse.Namespace, pick) -> int:
     from ..gripper import load_gripper
     from ..picking.inputs import parse_bin, read_scan
     from ..picking.modelfree import model_free_picks
-    from ._options import finish_outputs, say_written
+    from ._options import finish_outputs, picks_recorder, say_written
 
     if args.poses_out:
         raise InvalidInputError("`--poses-out` writes what --grasps located: give --grasps")
@@ -120,7 +120,7 @@ def run_model_free(args: argparse.Namespace, pick) -> int:
                   ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in result.timings_s.items()))  # fmt: skip
         data = picks_bytes(result)
         finish_outputs(outputs, args, out=out, rrd=rrd, data=data,
-                       record=lambda rec: _log_picks(result.pick, rec))  # fmt: skip
+                       record=picks_recorder(result.pick))  # fmt: skip
     if to_stdout:
         sys.stdout.write(data.decode("utf-8"))
         sys.stdout.flush()
@@ -130,11 +130,6 @@ def run_model_free(args: argparse.Namespace, pick) -> int:
         say_written(args, to_stdout=to_stdout, file=say)
     return 0
 
-
-def _log_picks(result, rec) -> None:
-    from ..recording import log_picks
-
-    log_picks(result, rec)
 
 
 def print_model_free_summary(result, settings, *, file=None) -> None:

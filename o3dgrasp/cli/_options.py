@@ -377,6 +377,17 @@ def finish_outputs(outputs, args: argparse.Namespace, *, out, rrd, record, data:
     outputs.commit()
 
 
+def picks_recorder(result):
+    """The recording of a pick check, for :func:`finish_outputs`."""
+
+    def record(rec) -> None:
+        from ..recording import log_picks
+
+        log_picks(result, rec)
+
+    return record
+
+
 def say_written(args: argparse.Namespace, *, to_stdout: bool, file, also=()) -> None:
     """The lines naming what was written: ``--out``, the files *also* names, ``--rrd``."""
     if args.out and not to_stdout:

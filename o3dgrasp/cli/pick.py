@@ -9,8 +9,8 @@ import time
 from dataclasses import fields
 
 from ..results.picking import PickSettings
-from ._modelfree import _log_picks, add_model_free_options
-from ._options import add_viewer_options, finish_outputs, say_written, xyz
+from ._modelfree import add_model_free_options
+from ._options import add_viewer_options, finish_outputs, picks_recorder, say_written, xyz
 
 HELP = "choose, for the parts found in a filled bin, the grasps that are free right now"
 
@@ -297,7 +297,7 @@ def run(args: argparse.Namespace) -> int:
         )
         data = picks_bytes(result)
         finish_outputs(outputs, args, out=out, rrd=rrd, data=data,
-                       record=lambda rec: _log_picks(result, rec))  # fmt: skip
+                       record=picks_recorder(result))  # fmt: skip
     if to_stdout:
         sys.stdout.write(data.decode("utf-8"))
         sys.stdout.flush()

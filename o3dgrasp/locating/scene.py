@@ -309,12 +309,15 @@ def _regions(labels: np.ndarray, world: np.ndarray, pixel_area: np.ndarray) -> l
 
 
 def plane_area(image: RangeImage, points: np.ndarray, normal: np.ndarray) -> float:
-    """The area of the pixels whose points are *points* on the plane of *normal* (each
-    pixel's footprint over the cosine between the plane and its ray), mm²."""
-    view = image.view
-    rays = view.directions(points)
-    cos = np.maximum(np.abs(rays @ normal), 0.2)
-    return float((pixel_footprint(image, points) / cos).sum())
+    """The area of the pixels whose points are *points* on the plane of *normal*, mm²."""
+    return float(pixel_areas_on_plane(image, points, normal).sum())
+
+
+def pixel_areas_on_plane(image: RangeImage, points: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Each pixel's area on the plane of *normal* (the pixels' points *points*): its
+    footprint over the cosine between the plane and its ray (at least 0.2), mm²."""
+    cos = np.maximum(np.abs(image.view.directions(points) @ normal), 0.2)
+    return pixel_footprint(image, points) / cos
 
 
 def _grow(regions, labels, world, *, usable, shape, step_mm: float, image, raw, rounds: int = 3):

@@ -78,8 +78,6 @@ class ScanRegions:
 
     image: object
     regions: tuple[SurfaceRegion, ...]
-    bin_mask: np.ndarray
-    labels: np.ndarray
 
 
 def scan_regions(
@@ -92,7 +90,7 @@ def scan_regions(
     scan_pixel_mm: float | None = None,
 ) -> ScanRegions:
     """Split the scan (world frame, mm) into :class:`SurfaceRegion` objects, largest first."""
-    from ..locating.scene import read_scene
+    from ..locating.scene import pixel_areas_on_plane, read_scene
 
     settings = LocateSettings(
         up=tuple(float(x) for x in up),
@@ -111,7 +109,7 @@ def scan_regions(
         normal = _towards_sensor(scene, r.normal, r.centre_mm)
         grown = _with_rim(scene, r.pixels, r.centre_mm, normal, step_mm=step_mm)
         for pixels in _pieces(grown, (h, w)):  # apart in the image: not one sheet
-            area = _on_plane_area(scene, scene.points[pixels], normal)
+            area = pixel_areas_on_plane(scene.image, scene.points[pixels], normal)
             if area.sum() < MIN_AREA_MM2:
                 continue
             centroid = (scene.points[pixels] * area[:, None]).sum(axis=0) / area.sum()
@@ -134,7 +132,7 @@ def scan_regions(
         ident = f"region_{k + 1}"
         out.append(SurfaceRegion(ident, pixels, area, centroid, normal, bounded, frame, vertices,
                                  triangles, f"part_{part[k] + 1}", total, cog))  # fmt: skip
-    return ScanRegions(scene.image, tuple(out), scene.bin_mask, scene.labels)
+    return ScanRegions(scene.image, tuple(out))
 
 
 def _pieces(pixels: np.ndarray, shape) -> list[np.ndarray]:
@@ -209,16 +207,6 @@ def _parts(scene, kept, near) -> np.ndarray:
     return np.unique(roots, return_inverse=True)[1].ravel()
 
 
-def _on_plane_area(scene, points: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """Each pixel's area on the region's plane: its footprint facing the sensor over the
-    cosine between the plane and its ray (the plane's normal, not the pixel's own: the
-    pixels of the rim tilt towards grazing)."""
-    from ..locating.scene import pixel_footprint
-
-    cos = np.maximum(np.abs(scene.view.directions(points) @ normal), 0.2)
-    return pixel_footprint(scene.image, points) / cos
-
-
 def _towards_sensor(scene, normal: np.ndarray, point: np.ndarray) -> np.ndarray:
     towards = -scene.view.directions(point[None])[0]
     return normal if normal @ towards >= 0 else -normal
@@ -237,20 +225,11 @@ def _region_frame(centroid: np.ndarray, normal: np.ndarray, up: np.ndarray) -> n
 def _height_field(pixels: np.ndarray, points: np.ndarray, shape, frame: np.ndarray):
     """The region's pixels as a mesh in its frame: a vertex per pixel, two triangles per
     2 x 2 block of its pixels (one where three are)."""
+    from .sensor import block_triangles
+
     h, w = shape
     rows, cols = np.divmod(pixels, w)
-    index = np.full((h + 1, w + 1), -1, np.int64)
-    index[rows, cols] = np.arange(len(pixels))
-    a, b = index[:-1, :-1], index[:-1, 1:]
-    c, d = index[1:, :-1], index[1:, 1:]
-    va, vb, vc, vd = a >= 0, b >= 0, c >= 0, d >= 0
-    four = va & vb & vc & vd
-    tris = [np.stack([a[four], d[four], b[four]], axis=1), np.stack([a[four], c[four], d[four]], axis=1)]
-    three = (va.astype(int) + vb + vc + vd) == 3
-    for missing, corners in ((va, (b, c, d)), (vb, (a, c, d)), (vc, (a, d, b)), (vd, (a, c, b))):
-        m = three & ~missing
-        tris.append(np.stack([k[m] for k in corners], axis=1))
-    triangles = np.concatenate(tris).astype(np.int64)
+    triangles = block_triangles(rows, cols, shape)
     local = (points - frame[:3, 3]) @ frame[:3, :3]
     local[:, 2] = _smoothed(local[:, 2], rows, cols, (h, w))
     # Triangles wound so that their normals face the sensor (+z of the region's frame).

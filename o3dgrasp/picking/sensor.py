@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import InvalidInputError
 
-__all__ = ["RangeImage", "SensorView"]
+__all__ = ["RangeImage", "SensorView", "block_triangles"]
 
 #: The range image's pixel, in point spacings (on a surface facing the sensor, about two
 #: points per pixel: few pixels without one, and outlines resolved to a point spacing).
@@ -314,29 +314,35 @@ class RangeImage:
         One vertex per seen pixel (at its centre and depth); each 2 x 2 block of pixels
         gives two triangles when all four are seen, one when three are.
         """
-        h, w = self.shape
         points, rc = self.pixel_centres()
-        index = np.full((h + 1, w + 1), -1, np.int64)  # padded: blocks at the last row/col
-        index[rc[:, 0], rc[:, 1]] = np.arange(len(rc))
-        a, b = index[:-1, :-1], index[:-1, 1:]
-        c, d = index[1:, :-1], index[1:, 1:]
-        va, vb, vc, vd = a >= 0, b >= 0, c >= 0, d >= 0
-        four = va & vb & vc & vd
-        tris = [
-            np.stack([a[four], b[four], d[four]], axis=1),
-            np.stack([a[four], d[four], c[four]], axis=1),
-        ]
-        three = (va.astype(int) + vb + vc + vd) == 3
-        for missing, corners in (
-            (va, (b, d, c)),
-            (vb, (a, d, c)),
-            (vc, (a, b, d)),
-            (vd, (a, b, c)),
-        ):
-            m = three & ~missing
-            tris.append(np.stack([k[m] for k in corners], axis=1))
-        triangles = np.concatenate(tris).astype(np.uint32)
+        triangles = block_triangles(rc[:, 0], rc[:, 1], self.shape).astype(np.uint32)
         return points.astype(np.float32), triangles
+
+
+def block_triangles(rows: np.ndarray, cols: np.ndarray, shape) -> np.ndarray:
+    """Triangles ``(T, 3)`` over pixels (row, column), each pixel a vertex in the given
+    order: two per 2 x 2 block of them, one where three of the block are."""
+    h, w = shape
+    index = np.full((h + 1, w + 1), -1, np.int64)  # padded: blocks at the last row/col
+    index[rows, cols] = np.arange(len(rows))
+    a, b = index[:-1, :-1], index[:-1, 1:]
+    c, d = index[1:, :-1], index[1:, 1:]
+    va, vb, vc, vd = a >= 0, b >= 0, c >= 0, d >= 0
+    four = va & vb & vc & vd
+    tris = [
+        np.stack([a[four], b[four], d[four]], axis=1),
+        np.stack([a[four], d[four], c[four]], axis=1),
+    ]
+    three = (va.astype(int) + vb + vc + vd) == 3
+    for missing, corners in (
+        (va, (b, d, c)),
+        (vb, (a, d, c)),
+        (vc, (a, b, d)),
+        (vd, (a, b, c)),
+    ):
+        m = three & ~missing
+        tris.append(np.stack([k[m] for k in corners], axis=1))
+    return np.concatenate(tris)
 
 
 def image_spacing_mm(uv: np.ndarray) -> float:
